@@ -5,6 +5,9 @@
 VOLUME  ?= sphere5mm9
 KERNEL  ?= gauss
 QUALITY ?= full
+ifneq ($(words $(filter full draft,$(QUALITY))) $(words $(QUALITY)),1 1)
+  $(error QUALITY=$(QUALITY): give QUALITY=full (the thesis's settings, the default) or QUALITY=draft (small, for CI))
+endif
 BIN     := target/release
 OUT     := out/$(VOLUME)
 PYTHON  := .venv/bin/python
@@ -21,16 +24,31 @@ help:
 	@echo "make pyramid VOLUME=v KERNEL=gauss|box   out/v/pyramid-KERNEL.npy"
 	@echo "make surface VOLUME=v        out/v/{positions,faces,normals}.npy"
 	@echo "make config-d VOLUME=v [QUALITY=draft] [SPP=n]   Monte Carlo ground truth: out/v/config-d/"
-	@echo "make config-a|b|c VOLUME=v [RPNN_MODEL=DIR]       box / Gaussian / representation-network stencils -> RPNN"
+	@echo "make config-a|b|c VOLUME=v [QUALITY=draft] [RPNN_MODEL=DIR]   box / Gaussian / representation-network stencils -> RPNN"
+	@echo "                             a config reruns when its inputs or its settings change (out/v/config-x/settings.txt)"
+	@echo "make compare VOLUME=v        Tables 5.9, 5.10, A/B/C vs D, speed against error: out/v/compare.{json,md,png}"
+	@echo "make report                  compare for all five volumes and REPORT.md (pictures in docs/report/)"
 	@echo "make rpnn-model              training set (make-training-set) and the appearance model data/models/m34"
 	@echo "make bench                   benchmarks (pyramid voxels/s against scipy)"
 	@echo "make update-golden           regenerate the golden files on purpose"
+	@echo "make build                   the tools (cargo build --release); every target above builds them first"
+	@echo "make venv                    .venv with numpy, scipy, flip-evaluator for the independent checks"
+	@echo "make clean                   remove out/"
+	@echo "BIN=DIR                      with any target: run the tools already built in DIR, build nothing"
 
+# `build` brings the tools in target/release up to date. BIN=DIR on the command line runs the tools
+# already built in DIR and builds nothing (the tests pass cargo's own), so `make -q` can say whether
+# the outputs are up to date.
+ifeq ($(origin BIN),command line)
+build: ;
+else
 build:
 	cargo build --release --workspace --bins
+endif
 
 include pipelines/foundation.mk
 include pipelines/configs.mk
+include pipelines/report.mk
 
 # The main job on the bundled default: pyramids (Gaussian and box), surface and Config D of VOLUME.
 run: volumes pyramid surface config-d

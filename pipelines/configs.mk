@@ -9,7 +9,10 @@ SPP ?= $(SPP_$(QUALITY))
 RPNN_MODEL ?= data/models/m34
 # The representation network of Config C: Table 5.8 for the complex sphere, Table 5.6 for the slabs.
 REPNET_CONFIG ?= data/configs/repnet/$(if $(filter sphere5mm9,$(VOLUME)),table-5.8,table-5.6).json
-REPNET_BUDGET_full  := 900
+# Seconds of training per channel. The thesis trained 15 epochs (slabs, 35 for colorchecker) and 100
+# (sphere) on a GPU; an epoch of ours is 7–25 M samples, hours on 2 cores, so the budget is time: 2
+# minutes already gives the slabs a tenth of Table 5.9's error (docs/repnet.md).
+REPNET_BUDGET_full  := $(if $(filter sphere5mm9,$(VOLUME)),900,120)
 REPNET_BUDGET_draft := 5
 REPNET_BUDGET ?= $(REPNET_BUDGET_$(QUALITY))
 
@@ -27,9 +30,24 @@ rpnn-model: | build
 	$(BIN)/make-training-set --count 24 --samples-per-volume 600 --spp 128 --seed 1 --quiet -o $(RPNN_TRAINING)
 	$(BIN)/train-rpnn --data $(RPNN_TRAINING) --epochs 30 --seed 1 --quiet -o data/models/m34
 
-# Fails early, with the reason, when there is no appearance model to run.
-rpnn-model-present:
-	@test -f $(RPNN_MODEL)/weights.safetensors || { echo "no appearance model in $(RPNN_MODEL): train one (make rpnn-model) or give RPNN_MODEL=DIR"; exit 1; }
+# Fails early, with the reason, when there is no appearance model to run. The check is a file rule:
+# a phony with a recipe is always out of date, and `make -q` could never say the outputs are not.
+rpnn-model-present: $(RPNN_MODEL)/weights.safetensors
+$(RPNN_MODEL)/weights.safetensors:
+	@echo "no appearance model in $(RPNN_MODEL): train one (make rpnn-model) or give RPNN_MODEL=DIR"; exit 1
+
+# Each config's effective settings, kept in out/<v>/config-<x>/settings.txt (pipelines/foundation.mk:
+# settings-stamp), rewritten only when they change: a changed QUALITY, SPP, REPNET_BUDGET,
+# REPNET_CONFIG or RPNN_MODEL reruns the configs it concerns and no other. A retrained model or an
+# edited network config reruns them too.
+CONFIG_SETTINGS_a = quality=$(QUALITY) volume=$(VOLUME_FILE) rpnn_model=$(RPNN_MODEL)
+CONFIG_SETTINGS_b = $(CONFIG_SETTINGS_a)
+CONFIG_SETTINGS_c = $(CONFIG_SETTINGS_a) repnet_config=$(REPNET_CONFIG) repnet_budget=$(REPNET_BUDGET)
+CONFIG_SETTINGS_d = quality=$(QUALITY) volume=$(VOLUME_FILE) spp=$(SPP)
+$(foreach x,a b c d,$(eval $(call settings-stamp,$(OUT)/config-$(x)/settings.txt,$(CONFIG_SETTINGS_$(x)))))
+$(foreach x,a b c d,$(OUT)/config-$(x)/appearance.npy): $(OUT)/config-%/appearance.npy: $(OUT)/config-%/settings.txt
+$(foreach x,a b c,$(OUT)/config-$(x)/appearance.npy): $(wildcard $(RPNN_MODEL)/weights.safetensors)
+$(OUT)/config-c/appearance.npy: $(REPNET_CONFIG)
 
 $(OUT)/config-a/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy | build rpnn-model-present
 	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
@@ -43,12 +61,17 @@ $(OUT)/config-b/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyram
 	$(STAGE) rpnn $(BIN)/rpnn-predict --model $(RPNN_MODEL) --stencils $(@D)/stencils --quiet -o $@
 	$(call finish-config)
 
+# Config C also measures thesis Table 5.9 (eval-* stages, not counted in its time): the representation
+# networks' stencils against the Gaussian pyramid's at every cell, representation.json (metrics).
 $(OUT)/config-c/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyramid-gauss.npy | build rpnn-model-present
 	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
 	for c in 0 1 2; do \
-	  $(STAGE) repnet-$$c $(BIN)/train-repnet volume --pyramid $(OUT)/pyramid-gauss.npy --channel $$c --config $(REPNET_CONFIG) --surface $(OUT)/positions.npy --time-budget $(REPNET_BUDGET) --quiet -o $(@D)/repnet/$$c || exit 1; \
+	  $(STAGE) repnet-$$c $(BIN)/train-repnet volume --pyramid $(OUT)/pyramid-gauss.npy --channel $$c --config $(REPNET_CONFIG) --surface $(OUT)/positions.npy --time-budget $(REPNET_BUDGET) --eval-every 60 --eval-cells 8192 --quiet -o $(@D)/repnet/$$c || exit 1; \
 	done
 	$(STAGE) stencils $(BIN)/query-stencils --source repnet --model $(@D)/repnet --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --quiet -o $(@D)/stencils
+	$(STAGE) eval-stencils-gauss $(BIN)/query-stencils --source gauss --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --pyramid $(OUT)/pyramid-gauss.npy --quiet -o $(@D)/gauss
+	$(STAGE) eval-representation $(BIN)/metrics --reference $(@D)/gauss_stencils.npy --prediction $(@D)/stencils_stencils.npy --json $(@D)/representation.json --quiet > /dev/null
+	rm -f $(@D)/gauss_stencils.npy $(@D)/gauss_positions.npy $(@D)/gauss_out_shape.npy
 	$(STAGE) rpnn $(BIN)/rpnn-predict --model $(RPNN_MODEL) --stencils $(@D)/stencils --quiet -o $@
 	$(call finish-config)
 

@@ -26,3 +26,19 @@ $(OUT)/positions.npy: $(VOLUME_FILE) | build
 	@test -n "$(VOLUME_FILE)" || { echo "no volume '$(VOLUME)' in data/volumes/"; exit 1; }
 	@mkdir -p $(OUT)
 	$(BIN)/surface-voxels --volume $(VOLUME_FILE) --quiet -o $(OUT)
+
+# Settings stamps: $(call settings-stamp,FILE,TEXT) makes a rule for FILE, a file holding the one line
+# TEXT (a stage's effective settings). FILE is out of date only when its text differs from TEXT: then
+# it has the prerequisite FORCE and its recipe rewrites it, replacing it only when the content changed
+# (the usual compare-before-replace). Targets that depend on FILE therefore rerun exactly when a setting
+# changed, and `make -q` / `make -n` see it too (the comparison happens when make reads this file).
+.PHONY: FORCE
+FORCE:
+
+same-text = $(and $(findstring $(1),$(2)),$(findstring $(2),$(1)))
+
+define settings-stamp
+$(1): $(if $(call same-text,$(file <$(1)),$(2)),,FORCE)
+	@mkdir -p $$(@D)
+	@printf '%s\n' '$(2)' > $$@.tmp && if cmp -s $$@.tmp $$@; then rm -f $$@.tmp; else mv -f $$@.tmp $$@; fi
+endef

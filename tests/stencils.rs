@@ -517,6 +517,21 @@ fn repnet_stencils_query_the_networks_at_the_cell_centres() {
         }
     }
 
+    // The command line queries each distinct centre once (RepnetStencils::prepare); per voxel,
+    // without that table, the library must give the same stencils.
+    let direct = printvol::stencil::RepnetStencils::load(&models, shape).unwrap();
+    for (i, &p) in centres.iter().enumerate() {
+        let mut want = vec![0f32; per_voxel];
+        printvol::stencil::StencilSource::fill(&direct, p, &mut want);
+        assert_close(
+            &format!("voxel {i}, per voxel vs prepared"),
+            &got.data[i * per_voxel..(i + 1) * per_voxel],
+            &want,
+            1e-7,
+            1e-6,
+        );
+    }
+
     // Every level against the library at centres s + i·k + k/2, clamped to the edge voxels' centres.
     let model = printvol::repnet::Model::load(&models.join("1")).unwrap();
     let (i, p) = (5, centres[5]);

@@ -17,7 +17,7 @@ enum Source {
     Box,
     /// Config B: the Gaussian pyramid of blur-pyramid at the cell centres (trilinear, clamped).
     Gauss,
-    /// Config C: the representation networks (not yet available).
+    /// Config C: the representation networks of train-repnet volume (needs --model).
     Repnet,
 }
 
@@ -102,7 +102,15 @@ fn run(args: &Args) -> Result<()> {
             let dir = args.model.as_ref().ok_or_else(|| {
                 Error::invalid("--source repnet needs --model DIR (the networks of train-repnet volume)")
             })?;
-            Box::new(RepnetStencils::load(dir, volume.shape)?)
+            let mut source = RepnetStencils::load(dir, volume.shape)?;
+            // Every distinct cell centre once, before the stencils are assembled.
+            let bar = log.progress(0, "network queries");
+            let evaluations = source.prepare(&positions, &bar);
+            bar.finish_and_clear();
+            log.event("queried", json!({"distinct_centres_x_models": evaluations,
+                "cells_x_models": positions.len() as u64 * (stencil::VALUES_PER_VOXEL / stencil::VALUES_PER_CELL) as u64,
+                "seconds": start.elapsed().as_secs_f64()}));
+            Box::new(source)
         }
     };
     let prepare_s = start.elapsed().as_secs_f64();
