@@ -152,3 +152,110 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
     }
     files
 }
+
+/// Fine-tuning inputs (issue 6 item 6): the dataset's stencils from `--source gauss` and `--source
+/// repnet` are those the pipeline's own tools give for the same voxels (blur-pyramid + query-stencils
+/// gauss; train-repnet volume + query-stencils repnet), and train-rpnn fine-tunes from --init on them.
+#[test]
+fn fine_tuning_sources_match_the_pipeline_stencils() {
+    use printvol::rpnn::train::{Dataset, StencilInput};
+    let tmp = tempfile::tempdir().unwrap();
+    let t = tmp.path();
+    let manifest: Value = serde_json::from_str(&std::fs::read_to_string(set().join("manifest.json")).unwrap()).unwrap();
+    let item = &manifest["items"][0];
+    let id = item["id"].as_str().unwrap();
+    let volume = set().join(item["volume"].as_str().unwrap());
+    let positions = set().join(item["positions"].as_str().unwrap());
+
+    // The pipeline's stencils of the first volume: Gaussian, and from tiny representation networks.
+    let pyramid = t.join("pyr.npy");
+    run_ok(env!("CARGO_BIN_EXE_blur-pyramid"), &["--volume", s(&volume), "--quiet", "-o", s(&pyramid)]);
+    let config = t.join("tiny.json");
+    std::fs::write(
+        &config,
+        r#"{"posenc_size": 4, "posenc_scale": 2.0, "layer_depth": 2, "layer_width": 16, "skip_connection": 4,
+            "layer_depth_2": 1, "layer_width_2": 8, "output_dimensions": 2, "batch_size": 64,
+            "learning_rate": 0.01, "final_activation": "sigmoid", "log": "No log", "epochs": 1}"#,
+    )
+    .unwrap();
+    let models = t.join("repnets");
+    for item in manifest["items"].as_array().unwrap() {
+        let vid = item["id"].as_str().unwrap();
+        let vpath = set().join(item["volume"].as_str().unwrap());
+        let vpyr = t.join(format!("{vid}-pyr.npy"));
+        run_ok(env!("CARGO_BIN_EXE_blur-pyramid"), &["--volume", s(&vpath), "--quiet", "-o", s(&vpyr)]);
+        for c in ["0", "1", "2"] {
+            let out = models.join(vid).join(c);
+            run_ok(
+                env!("CARGO_BIN_EXE_train-repnet"),
+                &[
+                    "volume",
+                    "--pyramid",
+                    s(&vpyr),
+                    "--channel",
+                    c,
+                    "--config",
+                    s(&config),
+                    "--time-budget",
+                    "0.5",
+                    "--quiet",
+                    "-o",
+                    s(&out),
+                ],
+            );
+        }
+    }
+    let stencils_of = |source: &str, extra: &[&str]| {
+        let prefix = t.join(source);
+        let mut args = vec!["--source", source, "--volume", s(&volume), "--positions", s(&positions), "--quiet"];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["-o", s(&prefix)]);
+        run_ok(QUERY, &args);
+        printvol::io::npy::read_array::<f32>(&printvol::stencil::StencilFiles::new(&prefix).stencils).unwrap().data
+    };
+    let gauss = stencils_of("gauss", &["--pyramid", s(&pyramid)]);
+    let repnet = stencils_of("repnet", &["--model", s(&models.join(id))]);
+
+    let data = |input: StencilInput| {
+        let d = Dataset::load(&[set().to_path_buf()], None, &input, &mut |_, _| {}).unwrap();
+        let first = &d.volumes.iter().find(|v| v.id == id).unwrap().voxels;
+        d.stencils[first.start * printvol::stencil::VALUES_PER_VOXEL..first.end * printvol::stencil::VALUES_PER_VOXEL]
+            .to_vec()
+    };
+    common::assert_close("gauss dataset vs query-stencils", &data(StencilInput::Gauss), &gauss, 1e-7, 1e-6);
+    common::assert_close(
+        "repnet dataset vs query-stencils",
+        &data(StencilInput::Repnet(models.clone())),
+        &repnet,
+        1e-7,
+        1e-6,
+    );
+    let boxes = data(StencilInput::Box);
+    assert!(boxes.iter().zip(&gauss).any(|(b, g)| (b - g).abs() > 1e-3), "box and gauss stencils should differ");
+
+    // Fine-tuning from a trained model on each source runs and records its source.
+    let base = train(&t.join("base"), "1", "1");
+    for (source, extra) in [("gauss", vec![]), ("repnet", vec!["--repnet-models", s(&models)])] {
+        let out = t.join(format!("tuned-{source}"));
+        let mut args = vec!["--data", s(set()), "--source", source, "--init", s(&base), "--epochs", "2"];
+        args.extend(extra);
+        args.extend(["--batch-size", "8", "--quiet", "-o", s(&out)]);
+        run_ok(EXE, &args);
+        let start = &log_lines(&out)[0];
+        assert!(start["data"]["stencil_source"].as_str().unwrap().starts_with(source), "{start}");
+        assert_eq!(start["init"].as_str().unwrap(), s(&base));
+    }
+    // --repnet-models without --source repnet, and repnet without models, are refused.
+    assert_fails_cleanly(
+        EXE,
+        &["--data", s(set()), "--source", "repnet", "-o", s(&t.join("x"))],
+        "--repnet-models",
+        Some(&t.join("x")),
+    );
+    assert_fails_cleanly(
+        EXE,
+        &["--data", s(set()), "--repnet-models", s(&models), "-o", s(&t.join("y"))],
+        "only used by --source repnet",
+        Some(&t.join("y")),
+    );
+}

@@ -1,9 +1,11 @@
 //! `train-rpnn`: trains the m34 appearance network on training sets of make-training-set
 //! (issue 6 item 4; rpnn-reference.md §8).
 
-use clap::Parser;
+use clap::{Parser, ValueEnum};
 use printvol::log::{Log, run_tool};
-use printvol::rpnn::train::{BATCH_SIZE, Dataset, EpochReport, LEARNING_RATE, Observer, TrainOptions, train};
+use printvol::rpnn::train::{
+    BATCH_SIZE, Dataset, EpochReport, LEARNING_RATE, Observer, StencilInput, TrainOptions, train,
+};
 use printvol::rpnn::{self, M34, ModelConfig};
 use printvol::stencil::VALUES_PER_VOXEL;
 use printvol::{Error, Result};
@@ -15,9 +17,12 @@ use std::path::{Path, PathBuf};
 /// value of one colour channel, Keras Adam (β1 0.9, β2 0.999, ε 1e-7, no schedule), batches of 2000,
 /// one network for R, G and B (rpnn-reference.md §8).
 ///
-/// Reads every --data folder of make-training-set, computes each volume's box stencils (Config A)
-/// at its sampled surface voxels and holds them in memory (35 KB per voxel); one sample is one
-/// (voxel, channel). A fraction of the volumes (chosen by a hash of the set's seed and the volume
+/// Reads every --data folder of make-training-set, computes each volume's stencils at its sampled
+/// surface voxels and holds them in memory (35 KB per voxel); one sample is one (voxel, channel).
+/// The stencils are box means (Config A, --source box, the default, as the reference trained); for
+/// fine-tuning a trained model (--init) on the inputs Configs B and C give it, the Gaussian pyramid
+/// (--source gauss) or representation networks (--source repnet --repnet-models DIR, with
+/// DIR/<volume id>/{0,1,2} from train-repnet volume). A fraction of the volumes (chosen by a hash of the set's seed and the volume
 /// id, independent of --seed) validates.
 ///
 /// Writes MODEL_DIR/config.json + weights.safetensors (the best epoch by validation RMSE;
@@ -46,6 +51,12 @@ struct Args {
     /// Seed of the initial weights and of the shuffles.
     #[arg(long, default_value_t = 0, value_name = "N")]
     seed: u64,
+    /// Stencils to train on: box (Config A), gauss (Config B) or repnet (Config C).
+    #[arg(long, value_enum, default_value = "box", value_name = "box|gauss|repnet")]
+    source: Source,
+    /// For --source repnet: DIR/<volume id>/{0,1,2}, the representation networks of each volume.
+    #[arg(long, value_name = "DIR")]
+    repnet_models: Option<PathBuf>,
     /// Start from this model folder's weights instead of the reference initialisation.
     #[arg(long, value_name = "MODEL_DIR")]
     init: Option<PathBuf>,
@@ -61,6 +72,34 @@ struct Args {
     /// Output model folder (created).
     #[arg(short = 'o', long = "output", value_name = "MODEL_DIR")]
     output: PathBuf,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Source {
+    Box,
+    Gauss,
+    Repnet,
+}
+
+impl Args {
+    fn stencil_input(&self) -> Result<StencilInput> {
+        match (self.source, &self.repnet_models) {
+            (Source::Box, None) => Ok(StencilInput::Box),
+            (Source::Gauss, None) => Ok(StencilInput::Gauss),
+            (Source::Repnet, Some(dir)) => Ok(StencilInput::Repnet(dir.clone())),
+            (Source::Repnet, None) => Err(Error::invalid("--source repnet needs --repnet-models DIR")),
+            (_, Some(_)) => Err(Error::invalid("--repnet-models is only used by --source repnet")),
+        }
+    }
+}
+
+/// Names a stencil input in logs and model descriptions.
+fn describe(input: &StencilInput) -> String {
+    match input {
+        StencilInput::Box => "box (Config A)".into(),
+        StencilInput::Gauss => "gauss (Config B)".into(),
+        StencilInput::Repnet(dir) => format!("repnet (Config C) from {}", dir.display()),
+    }
 }
 
 /// Epochs when neither --epochs nor --time-budget is given.
@@ -99,7 +138,8 @@ fn run(args: &Args) -> Result<()> {
     // Data: every file checked before any stencil is computed, nothing written before it loads.
     let load_start = std::time::Instant::now();
     let bar = log.progress(0, "stencils");
-    let mut data = Dataset::load(&args.data, args.materials.as_deref(), &mut |done, total| {
+    let input = args.stencil_input()?;
+    let mut data = Dataset::load(&args.data, args.materials.as_deref(), &input, &mut |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     })?;
@@ -114,7 +154,7 @@ fn run(args: &Args) -> Result<()> {
         "sets": args.data, "volumes": data.volumes.len(), "voxels": data.voxels(),
         "train_volumes": ids(&train_volumes), "validation_volumes": ids(&validation_volumes),
         "train_samples": data.samples(false).len(), "validation_samples": data.samples(true).len(),
-        "stencil_source": "box (Config A)", "memory_mb": round3(data.bytes() as f64 / 1e6),
+        "stencil_source": describe(&input), "memory_mb": round3(data.bytes() as f64 / 1e6),
         "floats_per_voxel": VALUES_PER_VOXEL, "load_seconds": round3(load_s),
     });
 
@@ -168,8 +208,9 @@ fn base_config(args: &Args, options: &TrainOptions) -> ModelConfig {
         .unwrap_or_else(|| args.output.file_name().map_or("m34".into(), |n| n.to_string_lossy().into_owned()));
     config.trained = true;
     config.description = format!(
-        "m34 trained by train-rpnn on box stencils (Config A) of {} against Monte Carlo ground truth: MSE, Adam \
+        "m34 trained by train-rpnn on {} stencils of {} against Monte Carlo ground truth: MSE, Adam \
          lr {}, batch {}, seed {}",
+        describe(&args.stencil_input().expect("checked before training")),
         args.data.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", "),
         options.learning_rate,
         options.batch_size,

@@ -4,7 +4,10 @@
 //!
 //! Data are the folders of `make-training-set` (DIR/manifest.json, DIR/volumes/<id>.npy,
 //! DIR/<id>_positions.npy (K, 3) int32, DIR/<id>_appearance.npy (K, 3) float32). Every volume's
-//! box stencils (Config A, [`BoxStencils`]) are computed once at load and held in memory:
+//! stencils are computed once at load and held in memory, from the [`StencilInput`] asked for: the
+//! box stencils of Config A ([`BoxStencils`], how the reference trained), or, for fine-tuning
+//! (thesis §5.4, §6: the appearance network is sensitive to small input errors), the Gaussian
+//! pyramid's (Config B) or the representation networks' (Config C) of the same voxels:
 //! 8,748 floats (35 KB) per voxel, so 10,000 voxels hold 350 MB. A *sample* is one (voxel,
 //! channel); its input is that channel's 2,916 floats, which are consecutive in the voxel's
 //! stencil, so sample s = 3·voxel + channel is row s of the (3N × 2,916) matrix the stencils form.
@@ -21,12 +24,15 @@
 //! is summed over fixed chunks in a fixed order.
 
 use super::{INPUTS, M34};
+use crate::filters::pyramid::{Kernel, PyramidSettings, block_offset, build_pyramid, pyramid_shape};
 use crate::io::json::read_json;
 use crate::io::npy::read_array_shaped;
 use crate::materials::{CHANNELS, Materials};
 use crate::nn::adam::Adam;
 use crate::rng::{Pcg32, splitmix64};
-use crate::stencil::{BoxStencils, VALUES_PER_VOXEL, compute_stencils, read_positions};
+use crate::stencil::{
+    BoxStencils, GaussStencils, RepnetStencils, StencilSource, VALUES_PER_VOXEL, compute_stencils, read_positions,
+};
 use crate::volume::Volume;
 use crate::{Error, Result};
 use serde::Serialize;
@@ -105,6 +111,49 @@ pub fn read_set(dir: &Path) -> Result<SetFiles> {
     Ok(SetFiles { dir: dir.to_path_buf(), seed: manifest["seed"].as_u64().unwrap_or(0), materials, items: files })
 }
 
+/// Where a [`Dataset`]'s stencils come from.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StencilInput {
+    /// Exact box means (Config A).
+    Box,
+    /// The Gaussian pyramid of each volume, built in memory as `blur-pyramid --kernel gauss`
+    /// would (Config B).
+    Gauss,
+    /// Representation networks trained on each volume: `DIR/<volume id>/{0,1,2}` as `make
+    /// config-c` trains them (Config C).
+    Repnet(PathBuf),
+}
+
+impl StencilInput {
+    /// The source of one volume's stencils.
+    fn source(
+        &self,
+        id: &str,
+        volume: &Volume,
+        materials: &Materials,
+        positions: &[[usize; 3]],
+    ) -> Result<Box<dyn StencilSource>> {
+        Ok(match self {
+            StencilInput::Box => Box::new(BoxStencils::new(volume, materials)?),
+            StencilInput::Gauss => {
+                let mut data = vec![0f32; pyramid_shape(volume).iter().product()];
+                build_pyramid(volume, materials, &PyramidSettings::new(Kernel::Gauss), |level, channel, values| {
+                    let at = block_offset(volume, channel, level);
+                    data[at..at + values.len()].copy_from_slice(values);
+                    Ok(())
+                })?;
+                Box::new(GaussStencils::new(volume.shape, data)?)
+            }
+            StencilInput::Repnet(dir) => {
+                let mut source = RepnetStencils::load(&dir.join(id), volume.shape)?;
+                source.prepare(positions, &indicatif::ProgressBar::hidden());
+                Box::new(source)
+            }
+        })
+    }
+}
+
 /// One volume's voxels in a [`Dataset`].
 #[derive(Clone, Debug, Serialize)]
 pub struct VolumeSamples {
@@ -128,10 +177,15 @@ pub struct Dataset {
 }
 
 impl Dataset {
-    /// Loads the sets: for each volume, its box stencils at its positions and its ground truth.
-    /// `materials` overrides the sets' own. `on_volume(done, total)` reports progress. All files of
-    /// all sets are checked to exist before any stencil is computed.
-    pub fn load(dirs: &[PathBuf], materials: Option<&Path>, on_volume: &mut dyn FnMut(usize, usize)) -> Result<Self> {
+    /// Loads the sets: for each volume, its stencils from `input` at its positions and its ground
+    /// truth. `materials` overrides the sets' own. `on_volume(done, total)` reports progress. All
+    /// files of all sets are checked to exist before any stencil is computed.
+    pub fn load(
+        dirs: &[PathBuf],
+        materials: Option<&Path>,
+        input: &StencilInput,
+        on_volume: &mut dyn FnMut(usize, usize),
+    ) -> Result<Self> {
         if dirs.is_empty() {
             return Err(Error::invalid("no training set given (--data DIR)"));
         }
@@ -152,9 +206,9 @@ impl Dataset {
                         format!("ground truth {bad} is not a finite value ≥ 0"),
                     ));
                 }
-                let source = BoxStencils::new(&volume, &mats)?;
+                let source = input.source(&item.id, &volume, &mats, &positions)?;
                 let start = targets.len() / CHANNELS;
-                stencils.extend_from_slice(&compute_stencils(&positions, &source));
+                stencils.extend_from_slice(&compute_stencils(&positions, source.as_ref()));
                 targets.extend_from_slice(&appearance.data);
                 volumes.push(VolumeSamples {
                     set: set.dir.clone(),
