@@ -312,6 +312,26 @@ fn all_four_configs_at_draft_quality_and_their_settings() {
         );
     }
 
+    // make compare: Table 5.9 from Config C's stencils, every pair and speed row finite.
+    make_ok(&scratch, &["compare", "QUALITY=draft"]);
+    let compare: Value =
+        serde_json::from_str(&std::fs::read_to_string(scratch.out().join("compare.json")).unwrap()).unwrap();
+    let nrmse = finite(&compare["table_5_9"]["nrmse"], "table 5.9 nrmse");
+    assert!(nrmse > 0.0 && nrmse < 1.0, "Table 5.9 nRMSE {nrmse}");
+    for row in compare["speed"].as_array().unwrap() {
+        assert_eq!(row["ran"], true, "{row}");
+        if row["config"] != "d" {
+            let rmse = finite(&row["rmse_vs_d"], "speed row rmse_vs_d");
+            assert!(rmse > 0.0, "{row}");
+            finite(&row["seconds"], "speed row seconds");
+        }
+    }
+    for (key, pair) in compare["pairs"].as_object().unwrap() {
+        finite(&pair["rmse"], key);
+        finite(&pair["de2000_mean"], key);
+    }
+    assert!(scratch.out().join("compare.png").is_file() && scratch.out().join("compare.md").is_file());
+
     // A second run is a no-op: make -q agrees, and make runs no tool and rewrites nothing.
     let npys: Vec<PathBuf> = CONFIGS.iter().map(|x| scratch.config(x).join("appearance.npy")).collect();
     let times: Vec<SystemTime> = npys.iter().map(|p| mtime(p)).collect();

@@ -1,7 +1,7 @@
 //! `train-rpnn`: trains the m34 appearance network on training sets of make-training-set
 //! (issue 6 item 4; rpnn-reference.md §8).
 
-use clap::{Parser, ValueEnum};
+use clap::Parser;
 use printvol::log::{Log, run_tool};
 use printvol::rpnn::train::{
     BATCH_SIZE, Dataset, EpochReport, LEARNING_RATE, Observer, StencilInput, TrainOptions, train,
@@ -52,8 +52,8 @@ struct Args {
     #[arg(long, default_value_t = 0, value_name = "N")]
     seed: u64,
     /// Stencils to train on: box (Config A), gauss (Config B) or repnet (Config C).
-    #[arg(long, value_enum, default_value = "box", value_name = "box|gauss|repnet")]
-    source: Source,
+    #[arg(long, default_value = "box", value_parser = ["box", "gauss", "repnet"], value_name = "box|gauss|repnet")]
+    source: String,
     /// For --source repnet: DIR/<volume id>/{0,1,2}, the representation networks of each volume.
     #[arg(long, value_name = "DIR")]
     repnet_models: Option<PathBuf>,
@@ -72,34 +72,6 @@ struct Args {
     /// Output model folder (created).
     #[arg(short = 'o', long = "output", value_name = "MODEL_DIR")]
     output: PathBuf,
-}
-
-#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum Source {
-    Box,
-    Gauss,
-    Repnet,
-}
-
-impl Args {
-    fn stencil_input(&self) -> Result<StencilInput> {
-        match (self.source, &self.repnet_models) {
-            (Source::Box, None) => Ok(StencilInput::Box),
-            (Source::Gauss, None) => Ok(StencilInput::Gauss),
-            (Source::Repnet, Some(dir)) => Ok(StencilInput::Repnet(dir.clone())),
-            (Source::Repnet, None) => Err(Error::invalid("--source repnet needs --repnet-models DIR")),
-            (_, Some(_)) => Err(Error::invalid("--repnet-models is only used by --source repnet")),
-        }
-    }
-}
-
-/// Names a stencil input in logs and model descriptions.
-fn describe(input: &StencilInput) -> String {
-    match input {
-        StencilInput::Box => "box (Config A)".into(),
-        StencilInput::Gauss => "gauss (Config B)".into(),
-        StencilInput::Repnet(dir) => format!("repnet (Config C) from {}", dir.display()),
-    }
 }
 
 /// Epochs when neither --epochs nor --time-budget is given.
@@ -138,7 +110,7 @@ fn run(args: &Args) -> Result<()> {
     // Data: every file checked before any stencil is computed, nothing written before it loads.
     let load_start = std::time::Instant::now();
     let bar = log.progress(0, "stencils");
-    let input = args.stencil_input()?;
+    let input = StencilInput::from_args(&args.source, args.repnet_models.as_deref())?;
     let mut data = Dataset::load(&args.data, args.materials.as_deref(), &input, &mut |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
@@ -154,7 +126,7 @@ fn run(args: &Args) -> Result<()> {
         "sets": args.data, "volumes": data.volumes.len(), "voxels": data.voxels(),
         "train_volumes": ids(&train_volumes), "validation_volumes": ids(&validation_volumes),
         "train_samples": data.samples(false).len(), "validation_samples": data.samples(true).len(),
-        "stencil_source": describe(&input), "memory_mb": round3(data.bytes() as f64 / 1e6),
+        "stencil_source": input.describe(), "memory_mb": round3(data.bytes() as f64 / 1e6),
         "floats_per_voxel": VALUES_PER_VOXEL, "load_seconds": round3(load_s),
     });
 
@@ -210,7 +182,9 @@ fn base_config(args: &Args, options: &TrainOptions) -> ModelConfig {
     config.description = format!(
         "m34 trained by train-rpnn on {} stencils of {} against Monte Carlo ground truth: MSE, Adam \
          lr {}, batch {}, seed {}",
-        describe(&args.stencil_input().expect("checked before training")),
+        StencilInput::from_args(&args.source, args.repnet_models.as_deref())
+            .expect("checked before training")
+            .describe(),
         args.data.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", "),
         options.learning_rate,
         options.batch_size,

@@ -56,6 +56,8 @@ pub struct ItemFiles {
     pub volume: PathBuf,
     pub positions: PathBuf,
     pub appearance: PathBuf,
+    /// The ground truth's per-value Monte Carlo standard error, where the set has one.
+    pub stderr: Option<PathBuf>,
 }
 
 /// A training set's manifest, its items' files checked to exist.
@@ -97,6 +99,7 @@ pub fn read_set(dir: &Path) -> Result<SetFiles> {
             volume: path("volume")?,
             positions: path("positions")?,
             appearance: path("appearance")?,
+            stderr: if item["stderr"].is_string() { Some(path("stderr")?) } else { None },
             id,
         });
     }
@@ -126,6 +129,27 @@ pub enum StencilInput {
 }
 
 impl StencilInput {
+    /// The command lines' `--source box|gauss|repnet` with `--repnet-models DIR`.
+    pub fn from_args(source: &str, repnet_models: Option<&Path>) -> Result<StencilInput> {
+        match (source, repnet_models) {
+            ("box", None) => Ok(StencilInput::Box),
+            ("gauss", None) => Ok(StencilInput::Gauss),
+            ("repnet", Some(dir)) => Ok(StencilInput::Repnet(dir.to_path_buf())),
+            ("repnet", None) => Err(Error::invalid("--source repnet needs --repnet-models DIR")),
+            ("box" | "gauss", Some(_)) => Err(Error::invalid("--repnet-models is only used by --source repnet")),
+            (other, _) => Err(Error::invalid(format!("--source {other}: give box, gauss or repnet"))),
+        }
+    }
+
+    /// Its name in logs and model descriptions.
+    pub fn describe(&self) -> String {
+        match self {
+            StencilInput::Box => "box (Config A)".into(),
+            StencilInput::Gauss => "gauss (Config B)".into(),
+            StencilInput::Repnet(dir) => format!("repnet (Config C) from {}", dir.display()),
+        }
+    }
+
     /// The source of one volume's stencils.
     fn source(
         &self,
