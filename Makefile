@@ -28,6 +28,11 @@ help:
 	@echo "                             a config reruns when its inputs or its settings change (out/v/config-x/settings.txt)"
 	@echo "make compare VOLUME=v        Tables 5.9, 5.10, A/B/C vs D, speed against error: out/v/compare.{json,md,png}"
 	@echo "make report                  compare for all five volumes and REPORT.md (pictures in docs/report/)"
+	@echo "make config-b-tuned, config-c-tuned VOLUME=v   B and C through m34 fine-tuned on Gaussian / representation-network stencils"
+	@echo "make rpnn-model-gauss        m34 fine-tuned on the training set's Gaussian stencils: data/models/m34-gauss"
+	@echo "make rpnn-model-repnet       m34 fine-tuned on representation-network stencils (trains training-repnets first)"
+	@echo "make training-repnets        one representation network per channel and training volume: out/training-repnets/"
+	@echo "make rpnn-heldout            the models' error on 12 held-out volumes (another seed) against Monte Carlo"
 	@echo "make rpnn-model              training set (make-training-set) and the appearance model data/models/m34"
 	@echo "make bench                   benchmarks (pyramid voxels/s against scipy)"
 	@echo "make update-golden           regenerate the golden files on purpose"
@@ -48,6 +53,7 @@ endif
 
 include pipelines/foundation.mk
 include pipelines/configs.mk
+include pipelines/models.mk
 include pipelines/report.mk
 
 # The main job on the bundled default: pyramids (Gaussian and box), surface and Config D of VOLUME.

@@ -7,6 +7,8 @@ SPP_draft := 16
 SPP ?= $(SPP_$(QUALITY))
 
 RPNN_MODEL ?= data/models/m34
+RPNN_MODEL_GAUSS ?= data/models/m34-gauss
+RPNN_MODEL_REPNET ?= data/models/m34-repnet
 # The representation network of Config C: Table 5.8 for the complex sphere, Table 5.6 for the slabs.
 REPNET_CONFIG ?= data/configs/repnet/$(if $(filter sphere5mm9,$(VOLUME)),table-5.8,table-5.6).json
 # Seconds of training per channel. The thesis trained 15 epochs (slabs, 35 for colorchecker) and 100
@@ -22,13 +24,7 @@ config-a: $(OUT)/config-a/appearance.vdb $(OUT)/config-a/appearance.png
 config-b: $(OUT)/config-b/appearance.vdb $(OUT)/config-b/appearance.png
 config-c: $(OUT)/config-c/appearance.vdb $(OUT)/config-c/appearance.png
 config-d: $(OUT)/config-d/appearance.vdb $(OUT)/config-d/appearance.png
-
-# The shipped appearance model: training data from make-training-set (never the five test volumes),
-# box stencils (Config A's), m34 trained with MSE and Adam. `make rpnn-model` rebuilds it.
-RPNN_TRAINING := out/training
-rpnn-model: | build
-	$(BIN)/make-training-set --count 24 --samples-per-volume 600 --spp 128 --seed 1 --quiet -o $(RPNN_TRAINING)
-	$(BIN)/train-rpnn --data $(RPNN_TRAINING) --epochs 30 --seed 1 --quiet -o data/models/m34
+.PHONY: config-b-tuned config-c-tuned
 
 # Fails early, with the reason, when there is no appearance model to run. The check is a file rule:
 # a phony with a recipe is always out of date, and `make -q` could never say the outputs are not.
@@ -44,8 +40,11 @@ CONFIG_SETTINGS_a = quality=$(QUALITY) volume=$(VOLUME_FILE) rpnn_model=$(RPNN_M
 CONFIG_SETTINGS_b = $(CONFIG_SETTINGS_a)
 CONFIG_SETTINGS_c = $(CONFIG_SETTINGS_a) repnet_config=$(REPNET_CONFIG) repnet_budget=$(REPNET_BUDGET)
 CONFIG_SETTINGS_d = quality=$(QUALITY) volume=$(VOLUME_FILE) spp=$(SPP)
-$(foreach x,a b c d,$(eval $(call settings-stamp,$(OUT)/config-$(x)/settings.txt,$(CONFIG_SETTINGS_$(x)))))
-$(foreach x,a b c d,$(OUT)/config-$(x)/appearance.npy): $(OUT)/config-%/appearance.npy: $(OUT)/config-%/settings.txt
+CONFIG_SETTINGS_b-tuned = quality=$(QUALITY) volume=$(VOLUME_FILE) rpnn_model=$(RPNN_MODEL_GAUSS)
+CONFIG_SETTINGS_c-tuned = quality=$(QUALITY) volume=$(VOLUME_FILE) rpnn_model=$(RPNN_MODEL_REPNET)
+ALL_CONFIGS := a b b-tuned c c-tuned d
+$(foreach x,$(ALL_CONFIGS),$(eval $(call settings-stamp,$(OUT)/config-$(x)/settings.txt,$(CONFIG_SETTINGS_$(x)))))
+$(foreach x,$(ALL_CONFIGS),$(OUT)/config-$(x)/appearance.npy): $(OUT)/config-%/appearance.npy: $(OUT)/config-%/settings.txt
 $(foreach x,a b c,$(OUT)/config-$(x)/appearance.npy): $(wildcard $(RPNN_MODEL)/weights.safetensors)
 $(OUT)/config-c/appearance.npy: $(REPNET_CONFIG)
 
@@ -68,11 +67,31 @@ $(OUT)/config-c/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyram
 	for c in 0 1 2; do \
 	  $(STAGE) repnet-$$c $(BIN)/train-repnet volume --pyramid $(OUT)/pyramid-gauss.npy --channel $$c --config $(REPNET_CONFIG) --surface $(OUT)/positions.npy --time-budget $(REPNET_BUDGET) --eval-every 60 --eval-cells 8192 --quiet -o $(@D)/repnet/$$c || exit 1; \
 	done
-	$(STAGE) stencils $(BIN)/query-stencils --source repnet --model $(@D)/repnet --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --quiet -o $(@D)/stencils
+	$(STAGE) stencils $(BIN)/query-stencils --source repnet --model $(@D)/repnet --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --quiet -o $(@D)/repnet-stencils
 	$(STAGE) eval-stencils-gauss $(BIN)/query-stencils --source gauss --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --pyramid $(OUT)/pyramid-gauss.npy --quiet -o $(@D)/gauss
-	$(STAGE) eval-representation $(BIN)/metrics --reference $(@D)/gauss_stencils.npy --prediction $(@D)/stencils_stencils.npy --json $(@D)/representation.json --quiet > /dev/null
+	$(STAGE) eval-representation $(BIN)/metrics --reference $(@D)/gauss_stencils.npy --prediction $(@D)/repnet-stencils_stencils.npy --json $(@D)/representation.json --quiet > /dev/null
 	rm -f $(@D)/gauss_stencils.npy $(@D)/gauss_positions.npy $(@D)/gauss_out_shape.npy
-	$(STAGE) rpnn $(BIN)/rpnn-predict --model $(RPNN_MODEL) --stencils $(@D)/stencils --quiet -o $@
+	$(STAGE) rpnn $(BIN)/rpnn-predict --model $(RPNN_MODEL) --stencils $(@D)/repnet-stencils --quiet -o $@
+	$(call finish-config)
+
+# The fine-tuned variants (thesis §6): B's Gaussian stencils through m34 fine-tuned on Gaussian
+# stencils, and C's representation-network stencils (kept by config-c as repnet-stencils_*.npy, the
+# expensive part) through m34 fine-tuned on representation-network stencils (pipelines/models.mk).
+# config-c-tuned's log lists C's stages that it reuses, so its time is that of the whole pipeline.
+config-b-tuned: $(OUT)/config-b-tuned/appearance.vdb $(OUT)/config-b-tuned/appearance.png
+config-c-tuned: $(OUT)/config-c-tuned/appearance.vdb $(OUT)/config-c-tuned/appearance.png
+
+$(OUT)/config-b-tuned/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyramid-gauss.npy $(RPNN_MODEL_GAUSS)/weights.safetensors | build
+	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
+	$(STAGE) stencils $(BIN)/query-stencils --source gauss --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --pyramid $(OUT)/pyramid-gauss.npy --quiet -o $(@D)/stencils
+	$(STAGE) rpnn $(BIN)/rpnn-predict --model $(RPNN_MODEL_GAUSS) --stencils $(@D)/stencils --quiet -o $@
+	$(call finish-config)
+
+$(OUT)/config-c-tuned/appearance.npy: $(OUT)/config-c/appearance.npy $(RPNN_MODEL_REPNET)/weights.safetensors | build
+	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
+	@test -f $(OUT)/config-c/repnet-stencils_stencils.npy || { echo "$(OUT)/config-c/repnet-stencils_stencils.npy is gone: rerun config-c (rm $(OUT)/config-c/appearance.npy)"; exit 1; }
+	grep -v '"stage": "rpnn"' $(OUT)/config-c/stages.jsonl | grep -v '"stage": "eval' > $(@D)/stages.jsonl
+	$(STAGE) rpnn $(BIN)/rpnn-predict --model $(RPNN_MODEL_REPNET) --stencils $(OUT)/config-c/repnet-stencils --quiet -o $@
 	$(call finish-config)
 
 $(OUT)/config-d/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy | build

@@ -1,7 +1,9 @@
 //! `compare` and `report`: synthetic output folders whose errors are known by construction
 //! (D = truth + Gaussian noise of a known standard error, A = truth + a known offset, …), checked
-//! against numbers worked out here from the arrays as written; missing configs, no config and
-//! mismatched positions; the combined report over two volumes, one of them not run.
+//! against numbers worked out here from the arrays as written; the optional fine-tuned variants
+//! (B tuned, C tuned) where they ran and their absence from the markdown where they did not;
+//! missing configs, no config and mismatched positions; the combined report over two volumes, one
+//! of them not run.
 
 mod common;
 
@@ -123,12 +125,13 @@ fn run_compare(dir: &Path, name: &str) -> (Value, String) {
     (json, std::fs::read_to_string(dir.join("compare.md")).unwrap())
 }
 
-/// All four configs on a volume named `edge`, so the thesis's slab values apply.
+/// All four configs and B tuned on a volume named `edge`, so the thesis's slab values apply.
 struct Full {
     dir: PathBuf,
     syn: Synthetic,
     a: Vec<f32>,
     b: Vec<f32>,
+    b_tuned: Vec<f32>,
     c: Vec<f32>,
 }
 
@@ -145,8 +148,11 @@ fn build_full(root: &Path) -> Full {
     let b: Vec<f32> =
         syn.truth.iter().enumerate().map(|(i, &t)| (t + if i % 2 == 0 { 0.03 } else { -0.03 }) as f32).collect();
     let c: Vec<f32> = syn.truth.iter().map(|&t| (0.9 * t) as f32).collect();
+    // B tuned: the truth + 0.02 on every value (closer than B's ± 0.03).
+    let b_tuned: Vec<f32> = syn.truth.iter().map(|&t| (t + 0.02) as f32).collect();
     write_config(&dir, "a", &a, &pos, "full", &[("stencils", 1.5), ("rpnn", 2.5), ("eval-a", 50.0)]);
     write_config(&dir, "b", &b, &pos, "full", &[("stencils", 1.0), ("rpnn", 2.0)]);
+    write_config(&dir, "b-tuned", &b_tuned, &pos, "full", &[("stencils", 1.0), ("rpnn", 2.25), ("eval-b", 7.0)]);
     write_config(
         &dir,
         "c",
@@ -189,7 +195,7 @@ fn build_full(root: &Path) -> Full {
         "per_level": per_level,
     });
     std::fs::write(cdir.join("representation.json"), representation.to_string()).unwrap();
-    Full { dir, syn, a, b, c }
+    Full { dir, syn, a, b, b_tuned, c }
 }
 
 #[test]
@@ -199,15 +205,20 @@ fn all_four_configs_against_numbers_worked_out_here() {
     let (j, md) = run_compare(&f.dir, "edge");
     let syn = &f.syn;
 
-    assert_eq!(j["ran"], json!(["a", "b", "c", "d"]));
+    // B tuned ran and is listed in order; C tuned did not and, being optional, is not "not run".
+    assert_eq!(j["ran"], json!(["a", "b", "b-tuned", "c", "d"]));
     assert_eq!(j["not_run"], json!([]));
     assert_eq!(j["surface_voxels"], json!(N));
+    assert_eq!(j["configs"]["c-tuned"], Value::Null);
+    for key in ["c-tuned_vs_d", "c-tuned_vs_c"] {
+        assert_eq!(j["pairs"][key], Value::Null, "{key}");
+    }
 
     // Every pair, against the hand computation (same f32 inputs, f64 sums: only rounding differs).
-    let arrays = [("a", &f.a), ("b", &f.b), ("c", &f.c), ("d", &syn.d)];
+    let arrays = [("a", &f.a), ("b", &f.b), ("b-tuned", &f.b_tuned), ("c", &f.c), ("d", &syn.d)];
     let get = |k: &str| arrays.iter().find(|(n, _)| *n == k).unwrap().1;
-    for key in ["a_vs_d", "b_vs_d", "c_vs_d", "b_vs_a", "c_vs_a", "c_vs_b"] {
-        let (p, r) = (&key[0..1], &key[5..6]);
+    for key in ["a_vs_d", "b_vs_d", "b-tuned_vs_d", "c_vs_d", "b_vs_a", "c_vs_a", "c_vs_b", "b-tuned_vs_b"] {
+        let (p, r) = key.split_once("_vs_").unwrap();
         let (rmse, rmse_srgb, de) = by_hand(get(r), get(p));
         let m = &j["pairs"][key];
         close(&format!("{key} rmse"), &m["rmse"], rmse, 1e-9);
@@ -221,6 +232,10 @@ fn all_four_configs_against_numbers_worked_out_here() {
     close("b_vs_a by construction", &j["pairs"]["b_vs_a"]["rmse"], b_vs_a, 1e-6);
     let c_vs_a = (syn.truth.iter().map(|t| (0.1 * t + 0.05).powi(2)).sum::<f64>() / (3 * N) as f64).sqrt();
     close("c_vs_a by construction", &j["pairs"]["c_vs_a"]["rmse"], c_vs_a, 1e-6);
+    // B tuned − B is −0.01 or +0.05 alternately.
+    let bt_vs_b = ((0.01f64.powi(2) + 0.05f64.powi(2)) / 2.0).sqrt();
+    close("b-tuned_vs_b by construction", &j["pairs"]["b-tuned_vs_b"]["rmse"], bt_vs_b, 1e-6);
+    assert_eq!(j["pairs"]["b-tuned_vs_b"]["prediction"], "b-tuned");
 
     // Table 5.10's pair for a slab is C vs A, next to the thesis's 0.190.
     let t10 = &j["table_5_10"];
@@ -244,11 +259,19 @@ fn all_four_configs_against_numbers_worked_out_here() {
     // Times: stages without eval…, the pyramid added to B and C.
     let speed = j["speed"].as_array().unwrap();
     let row = |c: &str| speed.iter().find(|r| r["config"] == c).unwrap();
-    let times = [("a", 4.0), ("b", 3.0 + PYRAMID_S), ("c", 36.0 + PYRAMID_S), ("d", T_D)];
+    let times =
+        [("a", 4.0), ("b", 3.0 + PYRAMID_S), ("b-tuned", 3.25 + PYRAMID_S), ("c", 36.0 + PYRAMID_S), ("d", T_D)];
     for (c, t) in times {
         close(&format!("{c} seconds"), &row(c)["seconds"], t, 1e-9);
     }
     close("b pyramid", &j["configs"]["b"]["pyramid_seconds"], PYRAMID_S, 1e-12);
+    close("b-tuned pyramid", &j["configs"]["b-tuned"]["pyramid_seconds"], PYRAMID_S, 1e-12);
+    close("b-tuned stage seconds", &j["configs"]["b-tuned"]["stage_seconds"], 3.25, 1e-12);
+    assert_eq!(j["configs"]["b-tuned"]["repnet"], Value::Null);
+    // Every config has a speed row, the tuned variant that did not run with ran: false.
+    assert_eq!(speed.len(), 6);
+    assert_eq!(row("c-tuned")["ran"], false);
+    assert_eq!(row("c-tuned")["seconds"], Value::Null);
     assert_eq!(j["configs"]["a"]["pyramid_seconds"], Value::Null);
     assert_eq!(j["configs"]["c"]["quality"], "draft");
     assert_eq!(j["configs"]["a"]["stages"][2]["counted"], false);
@@ -257,7 +280,12 @@ fn all_four_configs_against_numbers_worked_out_here() {
     // Speed against error from the formulas: e_true, n_eq, D's time at equal error, speed-up.
     let noise_sq = mean_sq(&syn.stderr);
     close("noise rmse", &row("d")["noise_rmse"], noise_sq.sqrt(), 1e-9);
-    for (c, arr, t) in [("a", &f.a, 4.0), ("b", &f.b, 3.0 + PYRAMID_S), ("c", &f.c, 36.0 + PYRAMID_S)] {
+    for (c, arr, t) in [
+        ("a", &f.a, 4.0),
+        ("b", &f.b, 3.0 + PYRAMID_S),
+        ("b-tuned", &f.b_tuned, 3.25 + PYRAMID_S),
+        ("c", &f.c, 36.0 + PYRAMID_S),
+    ] {
         let (rmse, _, de) = by_hand(&syn.d, arr);
         let e_true = (rmse * rmse - noise_sq).max(0.0).sqrt();
         let n_eq = SPP as f64 * noise_sq / (e_true * e_true);
@@ -279,6 +307,8 @@ fn all_four_configs_against_numbers_worked_out_here() {
     assert!((b_true - 0.03).abs() < 0.004, "e_true of B is {b_true}, the truth is 0.03 off");
     let c_true = (syn.truth.iter().map(|t| (0.1 * t).powi(2)).sum::<f64>() / (3 * N) as f64).sqrt();
     close("e_true of C against its error by construction", &row("c")["e_true"], c_true, 0.003);
+    let bt_true = row("b-tuned")["e_true"].as_f64().unwrap();
+    assert!((bt_true - 0.02).abs() < 0.004, "e_true of B tuned is {bt_true}, the truth is 0.02 off");
     // The raw RMSE against D is inflated by D's noise.
     assert!(row("b")["rmse_vs_d"].as_f64().unwrap() > b_true + 0.003);
 
@@ -295,10 +325,71 @@ fn all_four_configs_against_numbers_worked_out_here() {
         "draft",
         "64 spp",
         "Gaussian pyramid's 2.5 s",
+        "B tuned includes the Gaussian pyramid's 2.5 s",
         "independent",
+        "- B tuned: Gaussian-blurred grid → stencils → RPNN fine-tuned on Gaussian stencils",
+        "- **B tuned**: quality `full`",
     ] {
         assert!(md.contains(needle), "compare.md lacks {needle:?}:\n{md}");
     }
+    // B tuned's rows hold its numbers; C tuned, which did not run, has no rows at all.
+    let bt_d = &j["pairs"]["b-tuned_vs_d"];
+    let pair_row = format!("| B tuned vs D | {} |", printvol::evaluation::comparison::num(bt_d["rmse"].as_f64()));
+    assert!(md.contains(&pair_row), "compare.md lacks {pair_row:?}:\n{md}");
+    assert!(md.contains("| B tuned vs B | "), "{md}");
+    let speed_row = format!("| B tuned | {:.1} | {} |", 3.25 + PYRAMID_S, num_of(&row("b-tuned")["rmse_vs_d"]));
+    assert!(md.contains(&speed_row), "compare.md lacks {speed_row:?}:\n{md}");
+    assert!(!md.contains("C tuned"), "C tuned did not run, yet compare.md has it:\n{md}");
+    assert!(!md.contains("Not run"), "{md}");
+}
+
+fn num_of(v: &Value) -> String {
+    printvol::evaluation::comparison::num(v.as_f64())
+}
+
+#[test]
+fn c_tuned_reuses_c_and_counts_its_stages() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("checker");
+    let syn = synthetic(5);
+    let pos = positions(2);
+    // C: 0.9 × the truth; C tuned: 0.95 × the truth; its log lists C's repnet and stencil stages.
+    let c: Vec<f32> = syn.truth.iter().map(|&t| (0.9 * t) as f32).collect();
+    let ct: Vec<f32> = syn.truth.iter().map(|&t| (0.95 * t) as f32).collect();
+    let c_stages = [("repnet-0", 4.0), ("repnet-1", 5.0), ("repnet-2", 6.0), ("stencils", 1.0)];
+    let mut c_log = c_stages.to_vec();
+    c_log.extend([("rpnn", 2.0), ("eval-repnet", 3.0)]);
+    let mut ct_log = c_stages.to_vec();
+    ct_log.extend([("rpnn", 2.5), ("eval-c-tuned", 30.0)]);
+    write_config(&dir, "c", &c, &pos, "draft", &c_log);
+    write_config(&dir, "c-tuned", &ct, &pos, "draft", &ct_log);
+    write_d(&dir, &syn, &pos, 16, 20.0, true);
+    std::fs::write(dir.join("pyramid-gauss.json"), json!({"seconds": 1.5}).to_string()).unwrap();
+    let (j, md) = run_compare(&dir, "checker");
+
+    assert_eq!(j["ran"], json!(["c", "c-tuned", "d"]));
+    assert_eq!(j["not_run"], json!(["a", "b"]));
+    let speed = j["speed"].as_array().unwrap();
+    let row = |c: &str| speed.iter().find(|r| r["config"] == c).unwrap();
+    close("c seconds", &row("c")["seconds"], 18.0 + 1.5, 1e-9);
+    close("c-tuned seconds", &row("c-tuned")["seconds"], 18.5 + 1.5, 1e-9);
+    assert_eq!(row("b-tuned")["ran"], false);
+    for (key, p, r) in [("c-tuned_vs_d", &ct, &syn.d), ("c-tuned_vs_c", &ct, &c)] {
+        let (rmse, _, de) = by_hand(r, p);
+        close(&format!("{key} rmse"), &j["pairs"][key]["rmse"], rmse, 1e-9);
+        close(&format!("{key} de2000_mean"), &j["pairs"][key]["de2000_mean"], de, 1e-6);
+    }
+    let c_vs_ct = (syn.truth.iter().map(|t| (0.05 * t).powi(2)).sum::<f64>() / (3 * N) as f64).sqrt();
+    close("c-tuned_vs_c by construction", &j["pairs"]["c-tuned_vs_c"]["rmse"], c_vs_ct, 1e-6);
+    // Table 5.9 stays C's: no representation.json in config-c, and none wanted of C tuned.
+    assert_eq!(j["table_5_9"], Value::Null);
+    let notes: Vec<&str> = j["notes"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
+    assert!(notes.iter().any(|n| n.contains("config-c/representation.json")), "{notes:?}");
+    assert!(!notes.iter().any(|n| n.contains("config-c-tuned/repnet")), "{notes:?}");
+    assert_eq!(j["configs"]["c-tuned"]["repnet"], Value::Null);
+    assert!(md.contains("| C tuned vs C | "), "{md}");
+    assert!(md.contains("Not run: A, B."), "{md}");
+    assert!(!md.contains("B tuned"), "{md}");
 }
 
 #[test]
@@ -352,6 +443,10 @@ fn missing_config_is_not_run_and_the_guards_hold() {
     assert!(md.contains("below D's noise, not resolvable"), "{md}");
     assert!(md.contains("< 1 spp"), "{md}");
     assert!(md.contains("Complex volume") && md.contains("0.3560"), "{md}");
+    // No tuned variant ran: compare.md has no rows, descriptions or settings of them.
+    assert!(!md.to_lowercase().contains("tuned"), "compare.md mentions a tuned variant that did not run:\n{md}");
+    assert_eq!(j["configs"]["b-tuned"], Value::Null);
+    assert_eq!(j["pairs"]["b-tuned_vs_d"], Value::Null);
     // B ran without pyramid-gauss.json: its time leaves the pyramid out, and says so.
     assert!(j["notes"].as_array().unwrap().iter().any(|n| n.as_str().unwrap().contains("pyramid-gauss.json")));
 }
@@ -435,11 +530,37 @@ fn report_over_two_volumes_one_not_run() {
         "12.50, 13.50, 14.50".into(),
         "Speed against error".into(),
         "| `edge` | D (64 spp) |".into(),
+        "| `edge` | B tuned |".into(),
+        "B tuned vs D".into(),
+        "- **B tuned**: Gaussian-blurred grid → stencils → RPNN fine-tuned on Gaussian stencils".into(),
+        "## Fine-tuning (thesis §6)".into(),
     ];
+    // The fine-tuning table: B beside B tuned, against D, from compare.json's pairs.
+    let pair = |k: &str, m: &str| printvol::evaluation::comparison::num(j["pairs"][k][m].as_f64());
+    needles.push(format!(
+        "| `edge` | B → B tuned | {} | {} | {} | {} | {} |",
+        pair("b_vs_d", "rmse"),
+        pair("b-tuned_vs_d", "rmse"),
+        pair("b_vs_d", "de2000_mean"),
+        pair("b-tuned_vs_d", "de2000_mean"),
+        pair("b-tuned_vs_b", "rmse")
+    ));
     needles.extend(cpu);
     for needle in &needles {
         assert!(md.contains(needle.as_str()), "REPORT.md lacks {needle:?}:\n{md}");
     }
+    // C tuned ran nowhere: no rows, columns or descriptions of it; checker has no fine-tuning row.
+    for absent in ["C tuned", "| `checker` | B → B tuned"] {
+        assert!(!md.contains(absent), "REPORT.md has {absent:?}:\n{md}");
+    }
+
+    // Without any tuned variant, REPORT.md has none of their rows and says so in one line.
+    std::fs::remove_dir_all(f.dir.join("config-b-tuned")).unwrap();
+    run_compare(&f.dir, "edge");
+    run_ok(REPORT, &["--out", s(&out), "--volumes", "edge,checker", "--images-dir", s(&images), "-o", s(&report)]);
+    let md = std::fs::read_to_string(&report).unwrap();
+    assert!(md.contains("## Fine-tuning (thesis §6)\n\nNo volume has run a fine-tuned variant"), "{md}");
+    assert!(!md.contains("B tuned") && !md.contains("C tuned"), "{md}");
 }
 
 #[test]

@@ -1,4 +1,5 @@
-//! `compare`: Configs A–D of one volume against each other and against the thesis.
+//! `compare`: Configs A–D of one volume (and the fine-tuned B tuned, C tuned where they ran) against
+//! each other and against the thesis.
 
 use clap::Parser;
 use printvol::evaluation::compare_volume;
@@ -12,18 +13,21 @@ use std::path::{Path, PathBuf};
 /// Compares the configs of one volume's output folder and writes PREFIX.json and PREFIX.md.
 ///
 /// Reads DIR/config-{a,b,c,d}/ (appearance.npy, positions.npy, log.json; D's appearance.stderr.npy
-/// and appearance.json; C's representation.json and repnet/<c>/log.jsonl) and DIR/pyramid-gauss.json.
-/// Configs that did not run are reported as not run; it fails when none ran, or when the configs'
-/// positions.npy differ (their rows would not be the same voxels).
+/// and appearance.json; C's representation.json and repnet/<c>/log.jsonl), the optional fine-tuned
+/// variants DIR/config-{b-tuned,c-tuned}/ (appearance.npy, positions.npy, log.json: B's Gaussian and
+/// C's representation-network stencils through the RPNN fine-tuned on such stencils, thesis §6) and
+/// DIR/pyramid-gauss.json. Configs A-D that did not run are reported as not run; a tuned variant that
+/// did not run is left out of the markdown (its JSON entries are null). It fails when none ran, or
+/// when the configs' positions.npy differ (their rows would not be the same voxels).
 ///
 /// Writes: Table 5.9 (the representation network's stencil nRMSE, pooled, per channel, per level,
 /// beside the thesis's), Table 5.10 (RMSE of the appearance: the thesis's pair, C vs A for the slabs
-/// and C vs D for sphere5mm9, and every pair A/B/C vs D, B vs A, C vs A, C vs B with RMSE, sRGB
-/// RMSE, PSNR, CIEDE2000 mean and max), speed against error (each config's wall time, RMSE vs D,
+/// and C vs D for sphere5mm9, and every pair A/B/B tuned/C/C tuned vs D, B vs A, C vs A, C vs B,
+/// B tuned vs B, C tuned vs C with RMSE, sRGB RMSE, PSNR, CIEDE2000 mean and max), speed against error (each config's wall time, RMSE vs D,
 /// the error against the noise-free truth e_true = sqrt(max(0, RMSE_vs_D^2 - mean(stderr^2))), and
 /// the time Monte Carlo needs for that error), and each config's settings and commands.
-/// A config's time is the sum of its stages in log.json without `eval…` stages; B and C add the
-/// Gaussian pyramid's `seconds`.
+/// A config's time is the sum of its stages in log.json without `eval…` stages (C tuned's log lists
+/// C's stages that it reuses); B, C and their tuned variants add the Gaussian pyramid's `seconds`.
 #[derive(Parser)]
 #[command(name = "compare", version, verbatim_doc_comment)]
 struct Args {

@@ -10,8 +10,9 @@ use std::path::PathBuf;
 /// Gathers OUT/<v>/compare.json of each volume (written by `compare`) into one markdown report.
 ///
 /// REPORT.md has: what Configs A–D are, the machine (/proc/cpuinfo) and the date; Table 5.9 and
-/// Table 5.10 of all volumes beside the thesis's values; speed against error per volume and config;
-/// the pictures (OUT/<v>/compare.png, copied to IMAGES/<v>-compare.png and linked relative to the
+/// Table 5.10 of all volumes beside the thesis's values; speed against error per volume and config
+/// (B tuned and C tuned where they ran); "Fine-tuning (thesis §6)": RMSE and mean CIEDE2000 against D
+/// of B beside B tuned and C beside C tuned, per volume where they ran; the pictures (OUT/<v>/compare.png, copied to IMAGES/<v>-compare.png and linked relative to the
 /// report); and each volume's settings. Volumes without compare.json are listed as not run; it
 /// fails when none has one.
 #[derive(Parser)]

@@ -1,7 +1,8 @@
 //! One volume's comparison: Table 5.9, Table 5.10 with the full matrix of pairs, speed against
 //! error and the settings, as a serialisable [`Comparison`] (`compare.json`, stable keys, `null`
 //! where a config did not run) and as markdown (`compare.md`). Every metric comes from
-//! [`crate::metrics`].
+//! [`crate::metrics`]. The fine-tuned variants (B tuned, C tuned) are optional: the JSON has their
+//! keys like every config's, but the markdown shows their rows only where they ran.
 
 use super::runs::{ConfigRun, VolumeDir, read_volume_dir};
 use super::speed::{EqualError, EqualErrorStatus, McNoise, equal_error, true_error};
@@ -14,15 +15,20 @@ use std::collections::BTreeMap;
 use std::fmt::Write;
 use std::path::Path;
 
-/// The pairs compared, (prediction, reference): every prediction against D, and the predictions
-/// against each other.
-pub const PAIRS: [(Config, Config); 6] = [
+/// The pairs compared, (prediction, reference): every prediction against D, the thesis's
+/// predictions against each other, and each fine-tuned variant against the config whose stencils
+/// it shares.
+pub const PAIRS: [(Config, Config); 10] = [
     (Config::A, Config::D),
     (Config::B, Config::D),
+    (Config::BTuned, Config::D),
     (Config::C, Config::D),
+    (Config::CTuned, Config::D),
     (Config::B, Config::A),
     (Config::C, Config::A),
     (Config::C, Config::B),
+    (Config::BTuned, Config::B),
+    (Config::CTuned, Config::C),
 ];
 
 pub fn pair_key(prediction: Config, reference: Config) -> String {
@@ -102,6 +108,8 @@ pub struct Comparison {
     pub dir: String,
     pub surface_voxels: usize,
     pub ran: Vec<Config>,
+    /// The thesis's configs (A–D) that did not run; an optional tuned variant that did not run is
+    /// not listed (its `configs` entry is `null`).
     pub not_run: Vec<Config>,
     /// Per config its settings and times; `null` where it did not run.
     pub configs: BTreeMap<Config, Option<ConfigRun>>,
@@ -112,7 +120,7 @@ pub struct Comparison {
     pub table_5_10: ThesisPair,
     /// Keyed `<prediction>_vs_<reference>` ([`PAIRS`]); `null` where either did not run.
     pub pairs: BTreeMap<String, Option<PairMetrics>>,
-    /// A, B, C, D in order.
+    /// Every config of [`Config::ALL`] in order (`ran: false` where it did not run).
     pub speed: Vec<SpeedRow>,
     pub notes: Vec<String>,
 }
@@ -121,7 +129,7 @@ pub struct Comparison {
 pub fn compare_volume(dir: &Path, name: &str) -> Result<Comparison> {
     let v = read_volume_dir(dir)?;
     let ran: Vec<Config> = v.runs.keys().copied().collect();
-    let not_run: Vec<Config> = Config::ALL.into_iter().filter(|c| !v.runs.contains_key(c)).collect();
+    let not_run: Vec<Config> = Config::CORE.into_iter().filter(|c| !v.runs.contains_key(c)).collect();
 
     let mut pairs = BTreeMap::new();
     for (p, r) in PAIRS {
@@ -321,6 +329,22 @@ impl Comparison {
         self.speed.iter().find(|r| r.config == c)
     }
 
+    /// Whether `c` has rows in the tables: the thesis's configs always (as not run where they did
+    /// not), the optional tuned variants only where they ran.
+    pub fn shown(&self, c: Config) -> bool {
+        !c.is_optional() || self.run(c).is_some()
+    }
+
+    /// The configs with rows in the tables, in order.
+    pub fn shown_configs(&self) -> Vec<Config> {
+        Config::ALL.into_iter().filter(|&c| self.shown(c)).collect()
+    }
+
+    /// The pairs with rows in the tables: those of [`PAIRS`] whose both configs are shown.
+    pub fn shown_pairs(&self) -> Vec<(Config, Config)> {
+        PAIRS.into_iter().filter(|&(p, r)| self.shown(p) && self.shown(r)).collect()
+    }
+
     pub fn to_markdown(&self) -> String {
         let mut s = String::new();
         let labels = |cs: &[Config]| cs.iter().map(|c| c.label()).collect::<Vec<_>>().join(", ");
@@ -333,7 +357,7 @@ impl Comparison {
             labels(&self.ran),
             if self.not_run.is_empty() { String::new() } else { format!(" Not run: {}.", labels(&self.not_run)) }
         );
-        for c in Config::ALL {
+        for c in self.shown_configs() {
             let _ = writeln!(s, "- {}: {}", c.label(), c.description());
         }
 
@@ -365,7 +389,7 @@ impl Comparison {
         s += "All pairs (linear RGB; PSNR with range 1; ΔE2000 through XYZ D65 and CIELAB):\n\n";
         s += "| prediction vs reference | RMSE | RMSE sRGB | PSNR (dB) | PSNR sRGB (dB) | ΔE2000 mean | ΔE2000 max |\n";
         s += "|---|---|---|---|---|---|---|\n";
-        for (p, r) in PAIRS {
+        for (p, r) in self.shown_pairs() {
             let _ = match self.pair(p, r) {
                 Some(m) => writeln!(
                     s,
@@ -387,7 +411,7 @@ impl Comparison {
         s += "| config | wall time (s) | RMSE vs D | e_true (vs noise-free truth) | ΔE2000 mean vs D | \
               D's spp at equal error | D's time at equal error (s) | speed-up at equal error |\n";
         s += "|---|---|---|---|---|---|---|---|\n";
-        for row in &self.speed {
+        for row in self.speed.iter().filter(|r| self.shown(r.config)) {
             let name = row.config.label();
             if !row.ran {
                 let _ = writeln!(s, "| {name} | not run | | | | | | |");
@@ -414,8 +438,9 @@ impl Comparison {
             }
         }
         s += "\n";
-        let pyramid: Vec<String> = [Config::B, Config::C]
+        let pyramid: Vec<String> = Config::ALL
             .into_iter()
+            .filter(|c| c.uses_gauss_pyramid())
             .filter_map(|c| self.run(c))
             .filter_map(|r| {
                 r.pyramid_seconds
@@ -443,7 +468,7 @@ impl Comparison {
         }
         s += SPEED_EXPLANATION;
         s += "\n\n## Settings\n\n";
-        for c in Config::ALL {
+        for c in self.shown_configs() {
             match self.run(c) {
                 None => {
                     let _ = writeln!(s, "- **{}**: not run.", c.label());

@@ -1,8 +1,9 @@
-//! Evaluation of the four configs of one volume against each other and against the thesis:
+//! Evaluation of the four configs of one volume (and, where they ran, the two fine-tuned variants
+//! B tuned and C tuned) against each other and against the thesis:
 //! Table 5.9 (the representation network's stencil error), Table 5.10 (RMSE of the appearance),
 //! speed against error (what Monte Carlo would cost at a prediction's error), and the settings
 //! that produced each config. `compare` writes one volume's [`Comparison`]; `report` gathers
-//! several into `REPORT.md` ([`summary`]).
+//! several into `REPORT.md` ([`summary`]), with the fine-tuned variants beside B and C.
 //!
 //! - [`runs`]: reading `out/<v>/`: which configs ran, their `log.json` times and commands, D's
 //!   noise, the representation network's logs; the configs' positions must be identical;
@@ -21,25 +22,44 @@ pub use comparison::{Comparison, compare_volume};
 
 use serde::{Deserialize, Serialize};
 
-/// The thesis's four configurations (§5.4, Fig. 5.17).
+/// The thesis's four configurations (§5.4, Fig. 5.17) and the two fine-tuned variants of its
+/// proposal (§5.4, §6): B's Gaussian stencils and C's representation-network stencils through an
+/// RPNN fine-tuned on stencils of that kind. The variants are optional: where they did not run they
+/// are left out of the tables rather than listed as not run. The order of the variants here is the
+/// order of every table: A, B, B tuned, C, C tuned, D.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Config {
     A,
     B,
+    /// B's Gaussian stencils through the RPNN fine-tuned on Gaussian stencils (`data/models/m34-gauss`).
+    #[serde(rename = "b-tuned")]
+    BTuned,
     C,
+    /// C's representation-network stencils through the RPNN fine-tuned on them (`data/models/m34-repnet`).
+    #[serde(rename = "c-tuned")]
+    CTuned,
     D,
 }
 
 impl Config {
-    pub const ALL: [Config; 4] = [Config::A, Config::B, Config::C, Config::D];
+    /// Every config, in table order.
+    pub const ALL: [Config; 6] = [Config::A, Config::B, Config::BTuned, Config::C, Config::CTuned, Config::D];
 
-    /// `a` … `d`: JSON keys and folder suffixes.
+    /// The thesis's four, which are always reported (as not run where they did not).
+    pub const CORE: [Config; 4] = [Config::A, Config::B, Config::C, Config::D];
+
+    /// The fine-tuned variants, reported only where they ran.
+    pub const TUNED: [Config; 2] = [Config::BTuned, Config::CTuned];
+
+    /// `a` … `d`, `b-tuned`, `c-tuned`: JSON keys and folder suffixes.
     pub fn key(self) -> &'static str {
         match self {
             Config::A => "a",
             Config::B => "b",
+            Config::BTuned => "b-tuned",
             Config::C => "c",
+            Config::CTuned => "c-tuned",
             Config::D => "d",
         }
     }
@@ -48,11 +68,14 @@ impl Config {
         match self {
             Config::A => "A",
             Config::B => "B",
+            Config::BTuned => "B tuned",
             Config::C => "C",
+            Config::CTuned => "C tuned",
             Config::D => "D",
         }
     }
 
+    /// `config-<key>`.
     pub fn dir_name(self) -> String {
         format!("config-{}", self.key())
     }
@@ -61,13 +84,30 @@ impl Config {
         match self {
             Config::A => "box-blurred grid (summed-area table) → stencils → RPNN",
             Config::B => "Gaussian-blurred grid → stencils → RPNN",
+            Config::BTuned => "Gaussian-blurred grid → stencils → RPNN fine-tuned on Gaussian stencils",
             Config::C => "representation network → stencils → RPNN",
+            Config::CTuned => "representation network → stencils → RPNN fine-tuned on representation-network stencils",
             Config::D => "Monte Carlo path tracing of the raw volume (ground truth)",
         }
     }
 
-    /// B and C sample the Gaussian pyramid, whose time is part of theirs.
+    /// B, C and their tuned variants sample the Gaussian pyramid, whose time is part of theirs.
     pub fn uses_gauss_pyramid(self) -> bool {
-        matches!(self, Config::B | Config::C)
+        matches!(self, Config::B | Config::BTuned | Config::C | Config::CTuned)
+    }
+
+    /// The fine-tuned variants: optional, left out of the tables where they did not run.
+    pub fn is_optional(self) -> bool {
+        matches!(self, Config::BTuned | Config::CTuned)
+    }
+
+    /// The config whose stencils a tuned variant shares (B for B tuned, C for C tuned); itself
+    /// for the others.
+    pub fn untuned(self) -> Config {
+        match self {
+            Config::BTuned => Config::B,
+            Config::CTuned => Config::C,
+            c => c,
+        }
     }
 }

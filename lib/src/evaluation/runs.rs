@@ -1,4 +1,4 @@
-//! What one volume's output folder holds: which configs ran, their settings and wall times
+//! What one volume's output folder holds: which configs ran (the fine-tuned variants included), their settings and wall times
 //! (`log.json`), D's noise and spp, the representation network's training logs and Table 5.9's
 //! `representation.json`. Reading only; the comparisons are in [`super::comparison`].
 
@@ -38,25 +38,27 @@ pub struct ConfigRun {
     pub quality: Option<String>,
     /// The volume file it ran on (`log.json`).
     pub volume: Option<String>,
-    /// The config's wall time: its counted stages, plus the Gaussian pyramid for B and C.
+    /// The config's wall time: its counted stages, plus the Gaussian pyramid for B, C and their
+    /// tuned variants.
     pub seconds: Option<f64>,
     /// The counted stages alone.
     pub stage_seconds: Option<f64>,
-    /// The Gaussian pyramid's time (`pyramid-gauss.json`), B and C only.
+    /// The Gaussian pyramid's time (`pyramid-gauss.json`), B, C and their tuned variants only.
     pub pyramid_seconds: Option<f64>,
     pub stages: Vec<Stage>,
     /// D only: the `spp` setting of `mc-render`.
     pub spp: Option<f64>,
     /// D only: the render's own time (`appearance.json`).
     pub render_seconds: Option<f64>,
-    /// C only: the representation networks' training, one per channel.
+    /// C only: the representation networks' training, one per channel (C tuned uses C's networks
+    /// and has none of its own).
     pub repnet: Option<Vec<RepnetTraining>>,
 }
 
 /// Everything read from `out/<v>/`.
 pub struct VolumeDir {
     pub dir: PathBuf,
-    /// The configs that ran (their `appearance.npy` exists), in the order A, B, C, D.
+    /// The configs that ran (their `appearance.npy` exists), in the order of [`Config::ALL`].
     pub runs: BTreeMap<Config, ConfigRun>,
     /// Rows of every appearance (all equal, checked).
     pub rows: usize,
@@ -87,10 +89,13 @@ pub fn read_volume_dir(dir: &Path) -> Result<VolumeDir> {
     let present: Vec<Config> =
         Config::ALL.into_iter().filter(|c| dir.join(c.dir_name()).join("appearance.npy").is_file()).collect();
     if present.is_empty() {
+        let folders: Vec<String> = Config::ALL.iter().map(|c| c.dir_name()).collect();
         return Err(Error::format(
             dir,
-            "no config has run here: none of config-a, config-b, config-c, config-d holds appearance.npy \
-             (make config-a|b|c|d VOLUME=v writes them)",
+            format!(
+                "no config has run here: none of {} holds appearance.npy (make config-a|b|c|d VOLUME=v writes them)",
+                folders.join(", ")
+            ),
         ));
     }
     let mut notes = Vec::new();
@@ -204,14 +209,19 @@ fn check_rows(dir: &Path, present: &[Config]) -> Result<usize> {
     Ok(rows)
 }
 
-/// `seconds` of `pyramid-gauss.json`, wanted where B or C ran.
+/// `seconds` of `pyramid-gauss.json`, wanted where B, C or a tuned variant ran.
 fn read_pyramid_seconds(dir: &Path, present: &[Config], notes: &mut Vec<String>) -> Result<Option<f64>> {
     if !present.iter().any(|c| c.uses_gauss_pyramid()) {
         return Ok(None);
     }
     let path = dir.join("pyramid-gauss.json");
     if !path.is_file() {
-        notes.push(format!("{} is missing: the times of B and C leave out the Gaussian pyramid", path.display()));
+        let users: Vec<&str> = present.iter().filter(|c| c.uses_gauss_pyramid()).map(|c| c.label()).collect();
+        notes.push(format!(
+            "{} is missing: the times of {} leave out the Gaussian pyramid",
+            path.display(),
+            users.join(", ")
+        ));
         return Ok(None);
     }
     let v: Value = read_json(&path)?;

@@ -1,6 +1,6 @@
 //! The combined report over volumes (`REPORT.md`): Tables 5.9 and 5.10 beside the thesis's, speed
-//! against error per volume and config, the pictures and the settings, from each volume's
-//! `compare.json`.
+//! against error per volume and config, the fine-tuned variants beside B and C (where they ran),
+//! the pictures and the settings, from each volume's `compare.json`.
 
 use super::comparison::{Comparison, PAIRS, SPEED_EXPLANATION, equal_error_cells, num, secs};
 use super::{Config, thesis};
@@ -124,11 +124,21 @@ pub fn report_markdown(entries: &[VolumeEntry], machine: &Machine) -> String {
         entries.iter().filter_map(|e| e.comparison.as_ref().map(|c| (e.name.as_str(), c))).collect();
     let not_run: Vec<&str> = entries.iter().filter(|e| e.comparison.is_none()).map(|e| e.name.as_str()).collect();
 
+    // The tuned variants that ran on any volume; the others are left out everywhere.
+    let tuned_ran: Vec<Config> =
+        Config::TUNED.into_iter().filter(|&t| done.iter().any(|(_, c)| c.run(t).is_some())).collect();
+
     s += "# Appearance of full-colour 3D prints: Configs A–D against the thesis\n\n";
     s += "Every surface voxel's appearance (diffuse body reflectance in linear RGB, `../shared/docs/pipeline.md` §5) \
           predicted four ways, as in Nejedlý (2024), §5.4:\n\n";
-    for c in Config::ALL {
+    for c in Config::CORE {
         let _ = writeln!(s, "- **{}**: {}", c.label(), c.description());
+    }
+    if !tuned_ran.is_empty() {
+        s += "\nand, where they ran, the fine-tuned variants the thesis proposes (§5.4, §6):\n\n";
+        for &c in &tuned_ran {
+            let _ = writeln!(s, "- **{}**: {}", c.label(), c.description());
+        }
     }
     let _ = writeln!(
         s,
@@ -200,16 +210,19 @@ pub fn report_markdown(entries: &[VolumeEntry], machine: &Machine) -> String {
             num(Some(t.appearance_rmse))
         );
     }
+    // A pair with a tuned variant is a column only where that variant ran on some volume.
+    let columns: Vec<(Config, Config)> =
+        PAIRS.into_iter().filter(|(p, r)| [p, r].iter().all(|c| !c.is_optional() || tuned_ran.contains(c))).collect();
     s += "\nOur full matrix (RMSE, linear RGB; ΔE2000 mean in brackets):\n\n| volume |";
-    for (p, r) in PAIRS {
+    for (p, r) in &columns {
         let _ = write!(s, " {} vs {} |", p.label(), r.label());
     }
     s += "\n|---|";
-    s += &"---|".repeat(PAIRS.len());
+    s += &"---|".repeat(columns.len());
     s += "\n";
     for e in entries {
         let _ = write!(s, "| {} |", volume_label(&e.name));
-        for (p, r) in PAIRS {
+        for &(p, r) in &columns {
             let cell = match e.comparison.as_ref().map(|c| c.pair(p, r)) {
                 None => "not run".into(),
                 Some(None) => "–".into(),
@@ -230,7 +243,7 @@ pub fn report_markdown(entries: &[VolumeEntry], machine: &Machine) -> String {
             let _ = writeln!(s, "| {name} | – | not run | | | | | |");
             continue;
         };
-        for row in &c.speed {
+        for row in c.speed.iter().filter(|r| c.shown(r.config)) {
             let label = row.config.label();
             if !row.ran {
                 let _ = writeln!(s, "| {name} | {label} | not run | | | | | |");
@@ -256,10 +269,16 @@ pub fn report_markdown(entries: &[VolumeEntry], machine: &Machine) -> String {
             }
         }
     }
-    s += "\nWall times are the sums of each config's stages (measurement stages `eval…` left out); B and C \
-          include the Gaussian pyramid's time where `pyramid-gauss.json` exists (see the notes). ";
+    let _ = write!(
+        s,
+        "\nWall times are the sums of each config's stages (measurement stages `eval…` left out); {} include \
+         the Gaussian pyramid's time where `pyramid-gauss.json` exists (see the notes). ",
+        if tuned_ran.is_empty() { "B and C" } else { "B, C and their tuned variants" }
+    );
     s += SPEED_EXPLANATION;
     s += "\n";
+
+    fine_tuning_markdown(&mut s, entries);
 
     // Pictures
     s += "\n## Pictures\n\nEach volume seen from +z: A (box), B (Gauss), C (representation network), D (Monte Carlo).\n\n";
@@ -281,7 +300,7 @@ pub fn report_markdown(entries: &[VolumeEntry], machine: &Machine) -> String {
             let _ = writeln!(s, "| {name} | not run | | | |");
             continue;
         };
-        let quality: Vec<String> = Config::ALL
+        let quality: Vec<String> = Config::CORE
             .into_iter()
             .map(|k| c.run(k).map_or("–".into(), |r| r.quality.clone().unwrap_or_else(|| "?".into())))
             .collect();
@@ -309,6 +328,51 @@ pub fn report_markdown(entries: &[VolumeEntry], machine: &Machine) -> String {
     s += "\nEach volume's details (every pair's PSNR and ΔE2000 max, the per-level Table 5.9, the commands): \
           `out/<v>/compare.md`.\n";
     s
+}
+
+/// "Fine-tuning (thesis §6)": per volume and tuned variant that ran, the variant against D beside
+/// the config whose stencils it shares (B beside B tuned, C beside C tuned).
+fn fine_tuning_markdown(s: &mut String, entries: &[VolumeEntry]) {
+    *s += "\n## Fine-tuning (thesis §6)\n\n";
+    let rows: Vec<(&VolumeEntry, &Comparison, Config)> = entries
+        .iter()
+        .filter_map(|e| e.comparison.as_ref().map(|c| (e, c)))
+        .flat_map(|(e, c)| Config::TUNED.into_iter().filter(|&t| c.run(t).is_some()).map(move |t| (e, c, t)))
+        .collect();
+    if rows.is_empty() {
+        *s += "No volume has run a fine-tuned variant (`make config-b-tuned|c-tuned VOLUME=v`, then \
+               `make compare VOLUME=v`).\n";
+        return;
+    }
+    *s += "The thesis proposes fine-tuning the RPNN on the stencils it is given (§5.4, §6): B tuned feeds B's \
+           Gaussian stencils to m34 fine-tuned on Gaussian stencils, C tuned C's representation-network stencils \
+           to m34 fine-tuned on representation-network stencils. Each against D (RMSE in linear RGB), untuned \
+           beside tuned:\n\n";
+    *s += "| volume | configs | RMSE vs D, untuned | RMSE vs D, tuned | ΔE2000 mean vs D, untuned | \
+           ΔE2000 mean vs D, tuned | RMSE tuned vs untuned |\n";
+    *s += "|---|---|---|---|---|---|---|\n";
+    for (e, c, tuned) in rows {
+        let base = tuned.untuned();
+        let against_d = |k: Config| -> [String; 2] {
+            match (c.run(k), c.pair(k, Config::D)) {
+                (None, _) => ["not run".into(), "not run".into()],
+                (Some(_), None) => ["– (no D)".into(), "– (no D)".into()],
+                (Some(_), Some(m)) => [num(Some(m.rmse)), num(m.de2000_mean)],
+            }
+        };
+        let ([base_rmse, base_de], [tuned_rmse, tuned_de]) = (against_d(base), against_d(tuned));
+        let between = match (c.run(base), c.pair(tuned, base)) {
+            (None, _) => "–".into(),
+            (Some(_), m) => num(m.map(|m| m.rmse)),
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {} → {} | {base_rmse} | {tuned_rmse} | {base_de} | {tuned_de} | {between} |",
+            volume_label(&e.name),
+            base.label(),
+            tuned.label()
+        );
+    }
 }
 
 /// `name` with the thesis's name of it where that differs.
