@@ -259,3 +259,56 @@ fn fine_tuning_sources_match_the_pipeline_stencils() {
         Some(&t.join("y")),
     );
 }
+
+/// eval-rpnn's per-volume errors equal those of the pipeline's own path (query-stencils box +
+/// rpnn-predict) against the set's ground truth, and its noise term is sqrt(mean(stderr²)).
+#[test]
+fn eval_rpnn_matches_the_pipeline_path() {
+    let tmp = tempfile::tempdir().unwrap();
+    let t = tmp.path();
+    let model = train(&t.join("m"), "3", "1");
+    let report_path = t.join("eval.json");
+    run_ok(
+        env!("CARGO_BIN_EXE_eval-rpnn"),
+        &["--data", s(set()), "--model", s(&model), "--json", s(&report_path), "--quiet"],
+    );
+    let report: Value = serde_json::from_str(&std::fs::read_to_string(&report_path).unwrap()).unwrap();
+    let manifest: Value = serde_json::from_str(&std::fs::read_to_string(set().join("manifest.json")).unwrap()).unwrap();
+    let (mut pooled_sq, mut pooled_n) = (0.0f64, 0usize);
+    for item in manifest["items"].as_array().unwrap() {
+        let id = item["id"].as_str().unwrap();
+        let file = |key: &str| set().join(item[key].as_str().unwrap());
+        let prefix = t.join(id);
+        run_ok(
+            QUERY,
+            &[
+                "--source",
+                "box",
+                "--volume",
+                s(&file("volume")),
+                "--positions",
+                s(&file("positions")),
+                "--quiet",
+                "-o",
+                s(&prefix),
+            ],
+        );
+        let out = t.join(format!("{id}-appearance.npy"));
+        run_ok(PREDICT, &["--model", s(&model), "--stencils", s(&prefix), "--quiet", "-o", s(&out)]);
+        let predicted = printvol::io::npy::read_array::<f32>(&out).unwrap().data;
+        let truth = printvol::io::npy::read_array::<f32>(&file("appearance")).unwrap().data;
+        let stderr = printvol::io::npy::read_array::<f32>(&file("stderr")).unwrap().data;
+        let sq: f64 = predicted.iter().zip(&truth).map(|(p, t)| (*p as f64 - *t as f64).powi(2)).sum();
+        let noise = (stderr.iter().map(|e| (*e as f64).powi(2)).sum::<f64>() / stderr.len() as f64).sqrt();
+        let row = report["volumes"].as_array().unwrap().iter().find(|r| r["id"] == id).unwrap();
+        let rmse = (sq / truth.len() as f64).sqrt();
+        assert!((row["rmse"].as_f64().unwrap() - rmse).abs() <= 1e-5 * rmse.max(1e-3), "{id}: {row} vs rmse {rmse}");
+        assert!((row["ground_truth_noise_rmse"].as_f64().unwrap() - noise).abs() <= 1e-9 + 1e-6 * noise, "{id}: noise");
+        let e_true = (rmse * rmse - noise * noise).max(0.0).sqrt();
+        assert!((row["e_true"].as_f64().unwrap() - e_true).abs() <= 1e-4, "{id}: e_true");
+        pooled_sq += sq;
+        pooled_n += truth.len();
+    }
+    let pooled = (pooled_sq / pooled_n as f64).sqrt();
+    assert!((report["pooled"]["rmse"].as_f64().unwrap() - pooled).abs() <= 1e-5 * pooled.max(1e-3), "pooled");
+}
