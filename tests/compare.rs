@@ -550,7 +550,7 @@ fn report_over_two_volumes_one_not_run() {
         assert!(md.contains(needle.as_str()), "REPORT.md lacks {needle:?}:\n{md}");
     }
     // C tuned ran nowhere: no rows, columns or descriptions of it; checker has no fine-tuning row.
-    for absent in ["C tuned", "| `checker` | B → B tuned"] {
+    for absent in ["C tuned vs", "| `edge` | C tuned", "**C tuned**", "C → C tuned", "| `checker` | B → B tuned"] {
         assert!(!md.contains(absent), "REPORT.md has {absent:?}:\n{md}");
     }
 
@@ -560,7 +560,7 @@ fn report_over_two_volumes_one_not_run() {
     run_ok(REPORT, &["--out", s(&out), "--volumes", "edge,checker", "--images-dir", s(&images), "-o", s(&report)]);
     let md = std::fs::read_to_string(&report).unwrap();
     assert!(md.contains("## Fine-tuning (thesis §6)\n\nNo volume has run a fine-tuned variant"), "{md}");
-    assert!(!md.contains("B tuned") && !md.contains("C tuned"), "{md}");
+    assert!(!md.contains("B tuned") && !md.contains("C tuned") && !md.contains("tuned variants include"), "{md}");
 }
 
 #[test]

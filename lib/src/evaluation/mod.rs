@@ -111,3 +111,30 @@ impl Config {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::Config;
+
+    #[test]
+    fn keys_folders_and_order() {
+        let keys: Vec<&str> = Config::ALL.iter().map(|c| c.key()).collect();
+        assert_eq!(keys, ["a", "b", "b-tuned", "c", "c-tuned", "d"]);
+        assert_eq!(Config::BTuned.dir_name(), "config-b-tuned");
+        assert_eq!(Config::CTuned.dir_name(), "config-c-tuned");
+        for c in Config::ALL {
+            // The JSON name is the key, both as a value and as a map key, and reads back.
+            assert_eq!(serde_json::to_value(c).unwrap(), serde_json::json!(c.key()));
+            assert_eq!(serde_json::from_value::<Config>(serde_json::json!(c.key())).unwrap(), c);
+            assert_eq!(c.is_optional(), Config::TUNED.contains(&c));
+            assert!(!c.untuned().is_optional());
+        }
+        let map: std::collections::BTreeMap<Config, u8> = Config::ALL.iter().map(|&c| (c, 0)).collect();
+        let text = serde_json::to_string(&map).unwrap();
+        assert_eq!(text, r#"{"a":0,"b":0,"b-tuned":0,"c":0,"c-tuned":0,"d":0}"#);
+        // Table order is the sort order, so maps keyed by config list them as ALL does.
+        assert!(Config::ALL.windows(2).all(|w| w[0] < w[1]));
+        assert_eq!((Config::BTuned.untuned(), Config::CTuned.untuned()), (Config::B, Config::C));
+        assert!(Config::BTuned.uses_gauss_pyramid() && Config::CTuned.uses_gauss_pyramid());
+    }
+}

@@ -1,5 +1,7 @@
 //! Adam (Kingma & Ba 2015) as Keras implements it (TF 1.15 / TF 2 defaults: β1 0.9, β2 0.999,
-//! ε 1e-7), over a flat f32 parameter buffer or over a model's tensors taken in a fixed order.
+//! ε 1e-7), over a flat f32 parameter buffer or over a model's tensors taken in a fixed order, and
+//! over a flat buffer whose gradient arrives as several partial sums (one per worker), summed in
+//! the step in a fixed order, in parallel, with the learning rate of a schedule.
 //!
 //! Per step t (from 1): m ← β1·m + (1 − β1)·g, v ← β2·v + (1 − β2)·g², and
 //! p ← p − lr_t · m / (√v + ε) with lr_t = lr · √(1 − β2^t) / (1 − β1^t) — Keras's form, with ε
@@ -46,6 +48,40 @@ impl Adam {
         self.step_segments(std::iter::once((params, grads)));
     }
 
+    /// One step over a flat buffer with the gradient Σ `partials` (per-worker buffers of the same
+    /// length, added in their order, so the result does not depend on the thread count) at
+    /// learning rate `learning_rate` (a schedule's value for this step), in parallel.
+    pub fn step_summed(&mut self, params: &mut [f32], partials: &[&[f32]], learning_rate: f64) {
+        use rayon::prelude::*;
+        const CHUNK: usize = 8192;
+        assert_eq!(
+            params.len(),
+            self.m.len(),
+            "adam: {} parameters for an optimiser of {}",
+            params.len(),
+            self.m.len()
+        );
+        assert!(partials.iter().all(|g| g.len() == params.len()), "adam: a partial gradient differs in length");
+        self.t += 1;
+        let t = self.t.min(i32::MAX as u64) as i32;
+        let lr_t = (learning_rate * (1.0 - self.beta2.powi(t)).sqrt() / (1.0 - self.beta1.powi(t))) as f32;
+        let (b1, b2, eps) = (self.beta1 as f32, self.beta2 as f32, self.epsilon as f32);
+        params
+            .par_chunks_mut(CHUNK)
+            .zip(self.m.par_chunks_mut(CHUNK))
+            .zip(self.v.par_chunks_mut(CHUNK))
+            .enumerate()
+            .for_each(|(c, ((p, m), v))| {
+                let offset = c * CHUNK;
+                for i in 0..p.len() {
+                    let g: f32 = partials.iter().map(|g| g[offset + i]).sum();
+                    m[i] = b1 * m[i] + (1.0 - b1) * g;
+                    v[i] = b2 * v[i] + (1.0 - b2) * g * g;
+                    p[i] -= lr_t * m[i] / (v[i].sqrt() + eps);
+                }
+            });
+    }
+
     /// One step over parameters held in several buffers (a model's tensors), given as
     /// (parameters, gradient) pairs in a fixed order that together cover [`Self::len`] values;
     /// the state is laid out in that order.
@@ -75,6 +111,26 @@ impl Adam {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The summed step is the plain step on the summed gradient, at the given learning rate.
+    #[test]
+    fn summed_partials_step_like_their_sum() {
+        let n = 20_000; // more than one parallel chunk
+        let mut plain = Adam::new(n, 0.0);
+        let mut summed = Adam::new(n, 0.0);
+        let mut p1: Vec<f32> = (0..n).map(|i| (i as f32 * 0.37).sin()).collect();
+        let mut p2 = p1.clone();
+        for step in 0..5 {
+            let a: Vec<f32> = (0..n).map(|i| ((i + step) as f32 * 0.11).cos()).collect();
+            let b: Vec<f32> = (0..n).map(|i| ((i * 3 + step) as f32 * 0.07).sin() * 0.5).collect();
+            let sum: Vec<f32> = a.iter().zip(&b).map(|(x, y)| x + y).collect();
+            plain.learning_rate = 0.01 / (step + 1) as f64;
+            plain.step(&mut p1, &sum);
+            summed.step_summed(&mut p2, &[&a, &b], 0.01 / (step + 1) as f64);
+        }
+        assert_eq!(p1, p2);
+        assert_eq!(plain.t, summed.t);
+    }
 
     /// f(x) = Σ a_i (x_i − c_i)², gradient 2 a_i (x_i − c_i).
     fn gradient(x: &[f32], a: &[f32], c: &[f32], g: &mut [f32]) {

@@ -8,6 +8,7 @@
 use super::model::Model;
 use super::network::Workspace;
 use super::sampling::SamplePlan;
+use crate::nn::adam::Adam;
 use crate::rng::Pcg32;
 use crate::{Error, Result};
 use rayon::prelude::*;
@@ -137,48 +138,6 @@ pub fn learning_rate(max: f64, progress: f64, restarts: usize) -> f64 {
     let p = progress.clamp(0.0, 1.0) * cycles;
     let t = if p >= cycles { 1.0 } else { p.fract() };
     min + 0.5 * (max - min) * (1.0 + (std::f64::consts::PI * t).cos())
-}
-
-/// Adam (Keras defaults: β1 0.9, β2 0.999, ε 1e-7) over a flat parameter buffer.
-pub struct Adam {
-    pub m: Vec<f32>,
-    pub v: Vec<f32>,
-    pub t: u64,
-}
-
-impl Adam {
-    pub fn new(n: usize) -> Self {
-        Adam { m: vec![0.0; n], v: vec![0.0; n], t: 0 }
-    }
-
-    /// One step with the gradient Σ `grads` (the per-chunk buffers, summed here).
-    pub fn step(&mut self, params: &mut [f32], grads: &[&[f32]], lr: f64) {
-        const B1: f64 = 0.9;
-        const B2: f64 = 0.999;
-        const EPS: f32 = 1e-7;
-        const CHUNK: usize = 8192;
-        self.t += 1;
-        let t = self.t as i32;
-        let step = (lr * (1.0 - B2.powi(t)).sqrt() / (1.0 - B1.powi(t))) as f32;
-        let (b1, b2) = (B1 as f32, B2 as f32);
-        params
-            .par_chunks_mut(CHUNK)
-            .zip(self.m.par_chunks_mut(CHUNK))
-            .zip(self.v.par_chunks_mut(CHUNK))
-            .enumerate()
-            .for_each(|(c, ((p, m), v))| {
-                let off = c * CHUNK;
-                for i in 0..p.len() {
-                    let mut g = 0.0f32;
-                    for gr in grads {
-                        g += gr[off + i];
-                    }
-                    m[i] = b1 * m[i] + (1.0 - b1) * g;
-                    v[i] = b2 * v[i] + (1.0 - b2) * g * g;
-                    p[i] -= step * m[i] / (v[i].sqrt() + EPS);
-                }
-            });
-    }
 }
 
 /// Builds encoded inputs and targets for sample indices, from per-axis sin/cos tables.
@@ -455,7 +414,7 @@ pub fn train(
             loss: 0.0,
         })
         .collect();
-    let mut adam = Adam::new(p);
+    let mut adam = Adam::new(p, config.learning_rate);
     let all_cells: Vec<usize> = (0..data.cells()).collect();
     let eval_cells = subsample(&all_cells, options.eval_cells, options.seed, 2);
     if let Some(region) = &options.eval_region
@@ -541,7 +500,7 @@ pub fn train(
                 return Err(Error::invalid(format!("training diverged at step {step} (loss {step_loss})")));
             }
             let grads: Vec<&[f32]> = workers.iter().map(|w| w.grad.as_slice()).collect();
-            adam.step(&mut model.network.params, &grads, lr);
+            adam.step_summed(&mut model.network.params, &grads, lr);
             loss_sum += step_loss;
             loss_steps += 1;
             step += 1;
@@ -669,16 +628,5 @@ mod tests {
         assert!((learning_rate(1.0, 0.5, 1) - 1.0).abs() < 1e-12);
         assert!((learning_rate(1.0, 0.25, 1) - 0.505).abs() < 1e-12);
         assert!((learning_rate(1.0, 1.0, 1) - 0.01).abs() < 1e-12);
-    }
-
-    #[test]
-    fn adam_minimises_a_quadratic() {
-        let mut p = vec![3.0f32, -2.0];
-        let mut adam = Adam::new(2);
-        for _ in 0..3000 {
-            let g = vec![2.0 * p[0], 2.0 * (p[1] - 1.0)];
-            adam.step(&mut p, &[&g], 0.01);
-        }
-        assert!(p[0].abs() < 1e-2 && (p[1] - 1.0).abs() < 1e-2, "{p:?}");
     }
 }
