@@ -21,9 +21,11 @@ compare: $(OUT)/compare.json $(OUT)/compare.png
 # log.json is written together with appearance.npy (finish-config in configs.mk).
 $(foreach c,a b c d,$(OUT)/config-$(c)/log.json): $(OUT)/config-%/log.json: $(OUT)/config-%/appearance.npy ;
 
-# The optional inputs (the pyramid's time, Table 5.9's stencil metrics) rerun it when they change.
+# The optional inputs (the pyramid's time, Table 5.9's stencil metrics, the fine-tuned variants where
+# they ran) rerun it when they change.
 $(OUT)/compare.json: $(foreach c,$(COMPARE_CONFIGS),$(OUT)/config-$(c)/appearance.npy $(OUT)/config-$(c)/log.json) \
-                     $(wildcard $(OUT)/pyramid-gauss.json $(OUT)/config-c/representation.json) | build
+                     $(wildcard $(OUT)/pyramid-gauss.json $(OUT)/config-c/representation.json) \
+                     $(wildcard $(OUT)/config-b-tuned/appearance.npy $(OUT)/config-c-tuned/appearance.npy) | build
 	$(BIN)/compare --dir $(OUT) --name $(VOLUME) --quiet -o $(OUT)/compare
 
 $(OUT)/compare.png: $(foreach c,$(COMPARE_CONFIGS),$(OUT)/config-$(c)/appearance.png) | build
