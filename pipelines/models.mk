@@ -15,6 +15,9 @@ RPNN_HELDOUT := out/heldout
 TRAINING_REPNETS := out/training-repnets
 REPNET_TRAINING_BUDGET ?= 15
 FINETUNE_EPOCHS ?= 10
+# A tenth of the training rate: Adam starts with empty moments, and at 1e-3 its first steps move
+# every weight by about the rate, which undid m34 (training RMSE 0.05 -> 0.15 in the first epoch).
+FINETUNE_LR ?= 1e-4
 
 .PHONY: rpnn-model rpnn-model-gauss rpnn-model-repnet training-repnets rpnn-heldout
 
@@ -25,7 +28,7 @@ $(RPNN_TRAINING)/manifest.json: | build
 	$(BIN)/make-training-set --count 24 --samples-per-volume 600 --spp 128 --seed 1 --quiet -o $(RPNN_TRAINING)
 
 rpnn-model-gauss: $(RPNN_TRAINING)/manifest.json | build
-	$(BIN)/train-rpnn --data $(RPNN_TRAINING) --source gauss --init $(RPNN_MODEL) --epochs $(FINETUNE_EPOCHS) --seed 1 --quiet -o $(RPNN_MODEL_GAUSS)
+	$(BIN)/train-rpnn --data $(RPNN_TRAINING) --source gauss --init $(RPNN_MODEL) --epochs $(FINETUNE_EPOCHS) --learning-rate $(FINETUNE_LR) --seed 1 --quiet -o $(RPNN_MODEL_GAUSS)
 
 # One representation network per channel and training volume, trained on the voxels its stencils
 # reach (the volume's sampled surface voxels), as config-c trains them for a test volume.
@@ -42,7 +45,7 @@ training-repnets: $(RPNN_TRAINING)/manifest.json | build
 	done
 
 rpnn-model-repnet: training-repnets | build
-	$(BIN)/train-rpnn --data $(RPNN_TRAINING) --source repnet --repnet-models $(TRAINING_REPNETS) --init $(RPNN_MODEL) --epochs $(FINETUNE_EPOCHS) --seed 1 --quiet -o $(RPNN_MODEL_REPNET)
+	$(BIN)/train-rpnn --data $(RPNN_TRAINING) --source repnet --repnet-models $(TRAINING_REPNETS) --init $(RPNN_MODEL) --epochs $(FINETUNE_EPOCHS) --learning-rate $(FINETUNE_LR) --seed 1 --quiet -o $(RPNN_MODEL_REPNET)
 
 $(RPNN_HELDOUT)/manifest.json: | build
 	$(BIN)/make-training-set --count 12 --seed 2 --first 1000 --samples-per-volume 600 --spp 128 --quiet -o $(RPNN_HELDOUT)
