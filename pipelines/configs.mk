@@ -12,9 +12,10 @@ RPNN_MODEL_REPNET ?= data/models/m34-repnet
 # The representation network of Config C: Table 5.8 for the complex sphere, Table 5.6 for the slabs.
 REPNET_CONFIG ?= data/configs/repnet/$(if $(filter sphere5mm9,$(VOLUME)),table-5.8,table-5.6).json
 # Seconds of training per channel. The thesis trained 15 epochs (slabs, 35 for colorchecker) and 100
-# (sphere) on a GPU; an epoch of ours is 7–25 M samples, hours on 2 cores, so the budget is time: 2
-# minutes already gives the slabs a tenth of Table 5.9's error (docs/repnet.md).
-REPNET_BUDGET_full  := $(if $(filter sphere5mm9,$(VOLUME)),900,120)
+# (sphere, 525 min per channel) on a GPU; an epoch of ours is 7–25 M samples, hours on 2 cores, so
+# the budget is time: 2 minutes give the slabs a tenth of Table 5.9's error (docs/repnet.md), 5
+# minutes give the sphere's Table 5.8 network a quarter of it (REPORT.md).
+REPNET_BUDGET_full  := $(if $(filter sphere5mm9,$(VOLUME)),300,120)
 REPNET_BUDGET_draft := 5
 REPNET_BUDGET ?= $(REPNET_BUDGET_$(QUALITY))
 
