@@ -318,7 +318,9 @@ fn all_four_configs_at_draft_quality_and_their_settings() {
         serde_json::from_str(&std::fs::read_to_string(scratch.out().join("compare.json")).unwrap()).unwrap();
     let nrmse = finite(&compare["table_5_9"]["nrmse"], "table 5.9 nrmse");
     assert!(nrmse > 0.0 && nrmse < 1.0, "Table 5.9 nRMSE {nrmse}");
-    for row in compare["speed"].as_array().unwrap() {
+    // The fine-tuned variants (config-b-tuned, config-c-tuned) are optional and not run here.
+    for row in compare["speed"].as_array().unwrap().iter().filter(|r| !r["config"].as_str().unwrap().ends_with("tuned"))
+    {
         assert_eq!(row["ran"], true, "{row}");
         if row["config"] != "d" {
             let rmse = finite(&row["rmse_vs_d"], "speed row rmse_vs_d");
@@ -326,7 +328,7 @@ fn all_four_configs_at_draft_quality_and_their_settings() {
             finite(&row["seconds"], "speed row seconds");
         }
     }
-    for (key, pair) in compare["pairs"].as_object().unwrap() {
+    for (key, pair) in compare["pairs"].as_object().unwrap().iter().filter(|(k, _)| !k.contains("tuned")) {
         finite(&pair["rmse"], key);
         finite(&pair["de2000_mean"], key);
     }
