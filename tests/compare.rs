@@ -56,7 +56,10 @@ fn write_config(dir: &Path, c: &str, appearance: &[f32], pos: &[i32], quality: &
     write_array(&d.join("positions.npy"), &[pos.len() / 3, 3], pos).unwrap();
     let stages: Vec<Value> = stages
         .iter()
-        .map(|(name, secs)| json!({"stage": name, "seconds": secs, "command": format!("target/release/{name} --fake {c}")}))
+        .map(|(name, secs)| {
+            // A peak memory that grows with the stage's time, so that the largest counted one is known.
+            json!({"stage": name, "seconds": secs, "peak_mib": secs * 10.0, "command": format!("target/release/{name} --fake {c}")})
+        })
         .collect();
     let log = json!({"volume": "data/volumes/fake.npy", "quality": quality, "stages": stages});
     std::fs::write(d.join("log.json"), log.to_string()).unwrap();
@@ -275,6 +278,10 @@ fn all_four_configs_against_numbers_worked_out_here() {
     assert_eq!(j["configs"]["a"]["pyramid_seconds"], Value::Null);
     assert_eq!(j["configs"]["c"]["quality"], "draft");
     assert_eq!(j["configs"]["a"]["stages"][2]["counted"], false);
+    // Peak memory: the largest of the counted stages (D's eval stage, 1000 s, is left out).
+    let d_render_s = j["configs"]["d"]["stages"][0]["seconds"].as_f64().unwrap();
+    close("d peak memory", &row("d")["peak_mib"], 10.0 * d_render_s, 1e-9);
+    assert!(md.contains("peak memory (MiB)"), "compare.md has no peak memory column");
     close("d spp", &j["configs"]["d"]["spp"], SPP as f64, 0.0);
 
     // Speed against error from the formulas: e_true, n_eq, D's time at equal error, speed-up.
@@ -337,7 +344,12 @@ fn all_four_configs_against_numbers_worked_out_here() {
     let pair_row = format!("| B tuned vs D | {} |", printvol::evaluation::comparison::num(bt_d["rmse"].as_f64()));
     assert!(md.contains(&pair_row), "compare.md lacks {pair_row:?}:\n{md}");
     assert!(md.contains("| B tuned vs B | "), "{md}");
-    let speed_row = format!("| B tuned | {:.1} | {} |", 3.25 + PYRAMID_S, num_of(&row("b-tuned")["rmse_vs_d"]));
+    let speed_row = format!(
+        "| B tuned | {:.1} | {} | {} |",
+        3.25 + PYRAMID_S,
+        printvol::evaluation::comparison::mib(row("b-tuned")["peak_mib"].as_f64()),
+        num_of(&row("b-tuned")["rmse_vs_d"])
+    );
     assert!(md.contains(&speed_row), "compare.md lacks {speed_row:?}:\n{md}");
     assert!(!md.contains("C tuned"), "C tuned did not run, yet compare.md has it:\n{md}");
     assert!(!md.contains("Not run"), "{md}");

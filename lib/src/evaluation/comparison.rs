@@ -87,6 +87,8 @@ pub struct SpeedRow {
     pub ran: bool,
     /// Wall time of the config (s).
     pub seconds: Option<f64>,
+    /// Peak resident memory of its largest stage (MiB); `None` where not recorded.
+    pub peak_mib: Option<f64>,
     /// RMSE against D (linear); `null` for D itself.
     pub rmse_vs_d: Option<f64>,
     /// Estimated RMSE against the noise-free truth, sqrt(max(0, RMSE_vs_D² − mean(stderr²))).
@@ -225,6 +227,7 @@ fn speed_row(
         config: c,
         ran: run.is_some(),
         seconds: run.and_then(|r| r.seconds),
+        peak_mib: run.and_then(|r| r.peak_mib),
         rmse_vs_d: None,
         e_true: None,
         de2000_mean_vs_d: None,
@@ -282,6 +285,11 @@ pub fn num(x: Option<f64>) -> String {
 }
 
 /// Seconds, to 0.1 s.
+/// Peak memory in MiB, or `–` where it was not recorded.
+pub fn mib(x: Option<f64>) -> String {
+    x.map_or("–".into(), |m| format!("{m:.0}"))
+}
+
 pub fn secs(x: Option<f64>) -> String {
     x.map_or("–".into(), |s| format!("{s:.1}"))
 }
@@ -408,19 +416,20 @@ impl Comparison {
         }
 
         s += "\n## Speed against error\n\n";
-        s += "| config | wall time (s) | RMSE vs D | e_true (vs noise-free truth) | ΔE2000 mean vs D | \
-              D's spp at equal error | D's time at equal error (s) | speed-up at equal error |\n";
-        s += "|---|---|---|---|---|---|---|---|\n";
+        s += "| config | wall time (s) | peak memory (MiB) | RMSE vs D | e_true (vs noise-free truth) | \
+              ΔE2000 mean vs D | D's spp at equal error | D's time at equal error (s) | speed-up at equal error |\n";
+        s += "|---|---|---|---|---|---|---|---|---|\n";
         for row in self.speed.iter().filter(|r| self.shown(r.config)) {
             let name = row.config.label();
             if !row.ran {
-                let _ = writeln!(s, "| {name} | not run | | | | | | |");
+                let _ = writeln!(s, "| {name} | not run | | | | | | | |");
             } else if row.config == Config::D {
                 let _ = writeln!(
                     s,
-                    "| D ({} spp) | {} | noise: {} | – | – | {} | {} | 1× |",
+                    "| D ({} spp) | {} | {} | noise: {} | – | – | {} | {} | 1× |",
                     num(row.spp),
                     secs(row.seconds),
+                    mib(row.peak_mib),
                     num(row.noise_rmse),
                     num(row.spp),
                     secs(row.seconds)
@@ -429,8 +438,9 @@ impl Comparison {
                 let [spp, time, speedup] = equal_error_cells(row);
                 let _ = writeln!(
                     s,
-                    "| {name} | {} | {} | {} | {} | {spp} | {time} | {speedup} |",
+                    "| {name} | {} | {} | {} | {} | {} | {spp} | {time} | {speedup} |",
                     secs(row.seconds),
+                    mib(row.peak_mib),
                     num(row.rmse_vs_d),
                     num(row.e_true),
                     num(row.de2000_mean_vs_d)

@@ -17,6 +17,9 @@ pub struct Stage {
     pub stage: String,
     pub seconds: f64,
     pub command: String,
+    /// Peak resident memory of the stage (MiB); `None` where it was not recorded.
+    #[serde(default)]
+    pub peak_mib: Option<f64>,
     /// False for measurement stages (`eval…`), which are not part of the config's time.
     pub counted: bool,
 }
@@ -43,6 +46,10 @@ pub struct ConfigRun {
     pub seconds: Option<f64>,
     /// The counted stages alone.
     pub stage_seconds: Option<f64>,
+    /// The largest peak resident memory of the counted stages (MiB; the stages run one after
+    /// another); `None` unless every counted stage recorded one.
+    #[serde(default)]
+    pub peak_mib: Option<f64>,
     /// The Gaussian pyramid's time (`pyramid-gauss.json`), B, C and their tuned variants only.
     pub pyramid_seconds: Option<f64>,
     pub stages: Vec<Stage>,
@@ -240,6 +247,7 @@ fn read_run(dir: &Path, c: Config, pyramid_seconds: Option<f64>, notes: &mut Vec
         volume: None,
         seconds: None,
         stage_seconds: None,
+        peak_mib: None,
         pyramid_seconds: if c.uses_gauss_pyramid() { pyramid_seconds } else { None },
         stages: Vec::new(),
         spp: None,
@@ -262,9 +270,18 @@ fn read_run(dir: &Path, c: Config, pyramid_seconds: Option<f64>, notes: &mut Vec
                     })?;
                     let command = s.get("command").and_then(Value::as_str).unwrap_or_default().to_string();
                     let counted = !name.starts_with("eval");
-                    run.stages.push(Stage { stage: name, seconds, command, counted });
+                    let peak_mib = s.get("peak_mib").and_then(Value::as_f64);
+                    run.stages.push(Stage { stage: name, seconds, command, peak_mib, counted });
                 }
                 run.stage_seconds = Some(run.stages.iter().filter(|s| s.counted).map(|s| s.seconds).sum());
+                // Unknown unless every counted stage recorded its peak (a partial maximum would mislead).
+                run.peak_mib = run
+                    .stages
+                    .iter()
+                    .filter(|s| s.counted)
+                    .map(|s| s.peak_mib)
+                    .try_fold(None, |m: Option<f64>, p| p.map(|p| Some(m.map_or(p, |m| m.max(p)))))
+                    .flatten();
             }
             None => notes.push(format!(
                 "{} has no \"stages\" (an older format): config {}'s time is {}",

@@ -2,7 +2,7 @@
 //! against error per volume and config, the fine-tuned variants beside B and C (where they ran),
 //! the pictures and the settings, from each volume's `compare.json`.
 
-use super::comparison::{Comparison, PAIRS, SPEED_EXPLANATION, equal_error_cells, num, secs};
+use super::comparison::{Comparison, PAIRS, SPEED_EXPLANATION, equal_error_cells, mib, num, secs};
 use super::{Config, thesis};
 use crate::io::atomic::write_atomically;
 use crate::io::json::read_json;
@@ -235,24 +235,25 @@ pub fn report_markdown(entries: &[VolumeEntry], machine: &Machine) -> String {
 
     // Speed against error
     s += "\n## Speed against error\n\n";
-    s += "| volume | config | wall time (s) | RMSE vs D | e_true | ΔE2000 mean vs D | D's spp at equal error | speed-up at equal error |\n";
-    s += "|---|---|---|---|---|---|---|---|\n";
+    s += "| volume | config | wall time (s) | peak memory (MiB) | RMSE vs D | e_true | ΔE2000 mean vs D | D's spp at equal error | speed-up at equal error |\n";
+    s += "|---|---|---|---|---|---|---|---|---|\n";
     for e in entries {
         let name = volume_label(&e.name);
         let Some(c) = &e.comparison else {
-            let _ = writeln!(s, "| {name} | – | not run | | | | | |");
+            let _ = writeln!(s, "| {name} | – | not run | | | | | | |");
             continue;
         };
         for row in c.speed.iter().filter(|r| c.shown(r.config)) {
             let label = row.config.label();
             if !row.ran {
-                let _ = writeln!(s, "| {name} | {label} | not run | | | | | |");
+                let _ = writeln!(s, "| {name} | {label} | not run | | | | | | |");
             } else if row.config == Config::D {
                 let _ = writeln!(
                     s,
-                    "| {name} | D ({} spp) | {} | noise: {} | – | – | {} | 1× |",
+                    "| {name} | D ({} spp) | {} | {} | noise: {} | – | – | {} | 1× |",
                     num(row.spp),
                     secs(row.seconds),
+                    mib(row.peak_mib),
                     num(row.noise_rmse),
                     num(row.spp)
                 );
@@ -260,8 +261,9 @@ pub fn report_markdown(entries: &[VolumeEntry], machine: &Machine) -> String {
                 let [spp, _, speedup] = equal_error_cells(row);
                 let _ = writeln!(
                     s,
-                    "| {name} | {label} | {} | {} | {} | {} | {spp} | {speedup} |",
+                    "| {name} | {label} | {} | {} | {} | {} | {} | {spp} | {speedup} |",
                     secs(row.seconds),
+                    mib(row.peak_mib),
                     num(row.rmse_vs_d),
                     num(row.e_true),
                     num(row.de2000_mean_vs_d)
@@ -272,7 +274,8 @@ pub fn report_markdown(entries: &[VolumeEntry], machine: &Machine) -> String {
     let _ = write!(
         s,
         "\nWall times are the sums of each config's stages (measurement stages `eval…` left out); {} include \
-         the Gaussian pyramid's time where `pyramid-gauss.json` exists (see the notes). ",
+         the Gaussian pyramid's time where `pyramid-gauss.json` exists (see the notes). Peak memory is the \
+         largest resident set of a config's stages (they run one after another; `–`: not recorded). ",
         if tuned_ran.is_empty() { "B and C" } else { "B, C and their tuned variants" }
     );
     s += SPEED_EXPLANATION;
