@@ -55,11 +55,16 @@ $(OUT)/config-a/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy | build rpnn
 	$(STAGE) rpnn $(BIN)/rpnn-predict --model $(RPNN_MODEL) --stencils $(@D)/stencils --quiet -o $@
 	$(call finish-config)
 
-$(OUT)/config-b/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyramid-gauss.npy | build rpnn-model-present
+# B and B tuned: Gaussian stencils through the appearance model $(1).
+define gauss-config
 	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
 	$(STAGE) stencils $(BIN)/query-stencils --source gauss --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --pyramid $(OUT)/pyramid-gauss.npy --quiet -o $(@D)/stencils
-	$(STAGE) rpnn $(BIN)/rpnn-predict --model $(RPNN_MODEL) --stencils $(@D)/stencils --quiet -o $@
+	$(STAGE) rpnn $(BIN)/rpnn-predict --model $(1) --stencils $(@D)/stencils --quiet -o $@
 	$(call finish-config)
+endef
+
+$(OUT)/config-b/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyramid-gauss.npy | build rpnn-model-present
+	$(call gauss-config,$(RPNN_MODEL))
 
 # Config C also measures thesis Table 5.9 (eval-* stages, not counted in its time): the representation
 # networks' stencils against the Gaussian pyramid's at every cell, representation.json (metrics).
@@ -83,10 +88,7 @@ config-b-tuned: $(OUT)/config-b-tuned/appearance.vdb $(OUT)/config-b-tuned/appea
 config-c-tuned: $(OUT)/config-c-tuned/appearance.vdb $(OUT)/config-c-tuned/appearance.png
 
 $(OUT)/config-b-tuned/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyramid-gauss.npy $(RPNN_MODEL_GAUSS)/weights.safetensors | build
-	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
-	$(STAGE) stencils $(BIN)/query-stencils --source gauss --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --pyramid $(OUT)/pyramid-gauss.npy --quiet -o $(@D)/stencils
-	$(STAGE) rpnn $(BIN)/rpnn-predict --model $(RPNN_MODEL_GAUSS) --stencils $(@D)/stencils --quiet -o $@
-	$(call finish-config)
+	$(call gauss-config,$(RPNN_MODEL_GAUSS))
 
 $(OUT)/config-c-tuned/appearance.npy: $(OUT)/config-c/appearance.npy $(RPNN_MODEL_REPNET)/weights.safetensors | build
 	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl

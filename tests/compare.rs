@@ -18,28 +18,6 @@ const COMPARE: &str = env!("CARGO_BIN_EXE_compare");
 const REPORT: &str = env!("CARGO_BIN_EXE_report");
 const N: usize = 200;
 
-/// splitmix64: the same numbers on every machine.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn uniform(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    /// Standard normal (Box–Muller).
-    fn normal(&mut self) -> f64 {
-        let u = self.uniform().max(1e-300);
-        let v = self.uniform();
-        (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
-    }
-}
-
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
@@ -73,7 +51,7 @@ struct Synthetic {
 }
 
 fn synthetic(seed: u64) -> Synthetic {
-    let mut rng = Rng(seed);
+    let mut rng = common::SplitMix(seed);
     let truth: Vec<f64> = (0..3 * N).map(|_| 0.05 + 0.85 * rng.uniform()).collect();
     let stderr: Vec<f32> = (0..3 * N).map(|_| (0.01 + 0.02 * rng.uniform()) as f32).collect();
     let d: Vec<f32> = truth.iter().zip(&stderr).map(|(&t, &e)| (t + e as f64 * rng.normal()) as f32).collect();

@@ -13,23 +13,6 @@ use std::path::{Path, PathBuf};
 
 const EXE: &str = env!("CARGO_BIN_EXE_metrics");
 
-/// splitmix64: the same numbers on every machine.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [0, 1).
-    fn uniform(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 fn path_str(p: &Path) -> &str {
     p.to_str().unwrap()
 }
@@ -56,7 +39,7 @@ fn report(reference: &Path, prediction: &Path, extra: &[&str]) -> Value {
 
 /// Appearance (500, 3) in [0, 1.2) (so that sRGB clamps), with 20 rows zero in both inputs and 30
 /// more elements zero in the reference only.
-fn appearance_case(rng: &mut Rng) -> (Vec<f32>, Vec<f32>) {
+fn appearance_case(rng: &mut common::SplitMix) -> (Vec<f32>, Vec<f32>) {
     let n = 500;
     let mut r: Vec<f32> = (0..3 * n).map(|_| (1.2 * rng.uniform()) as f32).collect();
     let mut p: Vec<f32> = r.iter().map(|&v| (v as f64 + 0.2 * (rng.uniform() - 0.5)) as f32).collect();
@@ -73,7 +56,13 @@ fn appearance_case(rng: &mut Rng) -> (Vec<f32>, Vec<f32>) {
 
 /// σ-like coefficients with air: sites (one level, one voxel or cell) where the reference is 0 on
 /// every channel and coefficient, about a quarter of them; the prediction there is small noise.
-fn coefficient_case(rng: &mut Rng, channels: usize, outer: usize, levels: usize, inner: usize) -> (Vec<f32>, Vec<f32>) {
+fn coefficient_case(
+    rng: &mut common::SplitMix,
+    channels: usize,
+    outer: usize,
+    levels: usize,
+    inner: usize,
+) -> (Vec<f32>, Vec<f32>) {
     let len = outer * channels * levels * inner * 2;
     let mut r = vec![0f32; len];
     let mut p = vec![0f32; len];
@@ -101,7 +90,7 @@ const STENCIL_SHAPE: [usize; 7] = [4, 3, 9, 9, 3, 6, 2];
 fn flip_images() -> (Rgb8, Rgb8) {
     let reference =
         read_png(&repo_root().join("../shared/data/astronaut128.png")).expect("shared/data/astronaut128.png");
-    let mut rng = Rng(7);
+    let mut rng = common::SplitMix(7);
     let mut test = reference.clone();
     for y in 0..reference.height {
         for x in 0..reference.width {
@@ -126,7 +115,7 @@ fn flip_images() -> (Rgb8, Rgb8) {
 }
 
 fn write_cases(dir: &Path) {
-    let mut rng = Rng(2024);
+    let mut rng = common::SplitMix(2024);
     let (r, p) = appearance_case(&mut rng);
     write_array(&dir.join("appearance_ref.npy"), &[500, 3], &r).unwrap();
     write_array(&dir.join("appearance_pred.npy"), &[500, 3], &p).unwrap();

@@ -430,13 +430,7 @@ fn repnet_stencils_query_the_networks_at_the_cell_centres() {
         &["--volume", s(&d.join("v.npy")), "--quiet", "-o", s(&d.join("pyr.npy"))],
     );
     let config = d.join("tiny.json");
-    std::fs::write(
-        &config,
-        r#"{"posenc_size": 4, "posenc_scale": 2.0, "layer_depth": 2, "layer_width": 16, "skip_connection": 4,
-            "layer_depth_2": 1, "layer_width_2": 8, "output_dimensions": 2, "batch_size": 64,
-            "learning_rate": 0.01, "final_activation": "sigmoid", "log": "No log", "epochs": 1}"#,
-    )
-    .unwrap();
+    common::write_tiny_repnet_config(&config);
     let models = d.join("models");
     for c in 0..CHANNELS {
         let out = models.join(c.to_string());

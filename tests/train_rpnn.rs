@@ -171,13 +171,7 @@ fn fine_tuning_sources_match_the_pipeline_stencils() {
     let pyramid = t.join("pyr.npy");
     run_ok(env!("CARGO_BIN_EXE_blur-pyramid"), &["--volume", s(&volume), "--quiet", "-o", s(&pyramid)]);
     let config = t.join("tiny.json");
-    std::fs::write(
-        &config,
-        r#"{"posenc_size": 4, "posenc_scale": 2.0, "layer_depth": 2, "layer_width": 16, "skip_connection": 4,
-            "layer_depth_2": 1, "layer_width_2": 8, "output_dimensions": 2, "batch_size": 64,
-            "learning_rate": 0.01, "final_activation": "sigmoid", "log": "No log", "epochs": 1}"#,
-    )
-    .unwrap();
+    common::write_tiny_repnet_config(&config);
     let models = t.join("repnets");
     for item in manifest["items"].as_array().unwrap() {
         let vid = item["id"].as_str().unwrap();

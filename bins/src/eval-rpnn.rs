@@ -6,13 +6,14 @@ use printvol::io::json::write_json;
 use printvol::io::npy::read_array_shaped;
 use printvol::log::{Log, run_tool};
 use printvol::materials::CHANNELS;
-use printvol::metrics::color::{delta_e2000_linear_rgb, linear_to_srgb};
-use printvol::rpnn::train::{Dataset, StencilInput, read_set};
+use printvol::metrics::input::Inputs;
+use printvol::metrics::{Options, compare};
+use printvol::rpnn::train::{Dataset, StencilInput};
 use printvol::rpnn::{self, INPUTS};
 use printvol::stencil::VALUES_PER_VOXEL;
 use printvol::{Error, Result};
 use serde_json::{Value, json};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Evaluates an appearance model (rpnn-predict's model folder) on every volume of the given
 /// make-training-set folders, e.g. a set made with another seed, whose volumes no model saw:
@@ -50,51 +51,30 @@ struct Args {
     quiet: bool,
 }
 
-/// Sums of one group's errors.
-#[derive(Default)]
-struct Sums {
-    values: u64,
-    squared: f64,
-    squared_srgb: f64,
-    colours: u64,
-    de2000: f64,
-    /// Σ stderr² and its count (values with a standard error).
-    noise: f64,
-    noise_values: u64,
-}
-
-impl Sums {
-    fn add(&mut self, truth: &[f32], prediction: &[f32], stderr: Option<&[f32]>) {
-        for (t, p) in truth.iter().zip(prediction) {
-            let (t, p) = (*t as f64, *p as f64);
-            self.squared += (p - t) * (p - t);
-            let (ts, ps) = (linear_to_srgb(t.clamp(0.0, 1.0)), linear_to_srgb(p.clamp(0.0, 1.0)));
-            self.squared_srgb += (ps - ts) * (ps - ts);
-        }
-        self.values += truth.len() as u64;
-        for (t, p) in truth.chunks_exact(CHANNELS).zip(prediction.chunks_exact(CHANNELS)) {
-            let rgb = |v: &[f32]| [v[0] as f64, v[1] as f64, v[2] as f64];
-            self.de2000 += delta_e2000_linear_rgb(rgb(t), rgb(p));
-            self.colours += 1;
-        }
-        if let Some(e) = stderr {
-            self.noise += e.iter().map(|&e| e as f64 * e as f64).sum::<f64>();
-            self.noise_values += e.len() as u64;
-        }
-    }
-
-    fn to_json(&self) -> Value {
-        let rmse = (self.squared / self.values.max(1) as f64).sqrt();
-        let noise = (self.noise_values > 0).then(|| (self.noise / self.noise_values as f64).sqrt());
-        json!({
-            "values": self.values,
-            "rmse": rmse,
-            "rmse_srgb": (self.squared_srgb / self.values.max(1) as f64).sqrt(),
-            "de2000_mean": self.de2000 / self.colours.max(1) as f64,
-            "ground_truth_noise_rmse": noise,
-            "e_true": noise.map(|n| (rmse * rmse - n * n).max(0.0).sqrt()),
-        })
-    }
+/// The errors of one group (a volume, or all pooled) against the ground truth, through the
+/// metrics of `metrics` (RMSE linear and sRGB, ΔE2000), and the ground truth's own noise.
+fn group_errors(name: &Path, truth: Vec<f32>, prediction: Vec<f32>, stderr: Option<&[f32]>) -> Result<Value> {
+    let values = truth.len();
+    let inputs = Inputs::from_arrays(
+        name,
+        Path::new("the model's prediction"),
+        &[values / CHANNELS, CHANNELS],
+        truth,
+        prediction,
+    )?;
+    let report = compare(&inputs, &Options::default())?;
+    let rmse = report.overall.rmse;
+    // Mean of stderr² over the values that have one: the ground truth's noise, independent of
+    // the prediction's error, so e_true² = RMSE² − noise².
+    let noise = stderr.map(|e| (e.iter().map(|&e| e as f64 * e as f64).sum::<f64>() / e.len().max(1) as f64).sqrt());
+    Ok(json!({
+        "values": values,
+        "rmse": rmse,
+        "rmse_srgb": report.overall.rmse_srgb,
+        "de2000_mean": report.de2000.map(|d| d.mean),
+        "ground_truth_noise_rmse": noise,
+        "e_true": noise.map(|n| (rmse * rmse - n * n).max(0.0).sqrt()),
+    }))
 }
 
 fn main() -> std::process::ExitCode {
@@ -112,30 +92,29 @@ fn run(args: &Args) -> Result<()> {
         bar.set_position(done as u64);
     })?;
     bar.finish_and_clear();
-    // Each volume's standard errors, where its set lists them.
-    let mut stderr_files = std::collections::HashMap::new();
-    for dir in &args.data {
-        for item in read_set(dir)?.items {
-            stderr_files.insert((dir.clone(), item.id.clone()), item.stderr);
-        }
-    }
     let start = std::time::Instant::now();
-    let (mut pooled, mut volumes) = (Sums::default(), Vec::new());
+    let (mut all_truth, mut all_prediction, mut all_stderr) = (Vec::new(), Vec::new(), Some(Vec::new()));
+    let mut volumes = Vec::new();
     for v in &data.volumes {
         let k = v.voxels.len();
         let x = &data.stencils[v.voxels.start * VALUES_PER_VOXEL..v.voxels.end * VALUES_PER_VOXEL];
         debug_assert_eq!(x.len(), k * CHANNELS * INPUTS);
         // Sample 3·voxel + channel is row 3·voxel + channel of the (3N × INPUTS) stencil matrix.
         let prediction: Vec<f32> = model.predict(x).into_iter().map(|y| y.max(0.0)).collect();
-        let truth = &data.targets[v.voxels.start * CHANNELS..v.voxels.end * CHANNELS];
-        let stderr = match stderr_files.get(&(v.set.clone(), v.id.clone())).cloned().flatten() {
-            Some(path) => Some(read_array_shaped::<f32>(&path, &[Some(k), Some(CHANNELS)])?.data),
+        let truth = data.targets[v.voxels.start * CHANNELS..v.voxels.end * CHANNELS].to_vec();
+        let stderr = match &v.stderr {
+            Some(path) => Some(read_array_shaped::<f32>(path, &[Some(k), Some(CHANNELS)])?.data),
             None => None,
         };
-        let mut sums = Sums::default();
-        sums.add(truth, &prediction, stderr.as_deref());
-        pooled.add(truth, &prediction, stderr.as_deref());
-        let mut row = sums.to_json();
+        let name = v.set.join(&v.id);
+        let mut row = group_errors(&name, truth.clone(), prediction.clone(), stderr.as_deref())?;
+        all_truth.extend(truth);
+        all_prediction.extend(prediction);
+        // The pooled noise only where every volume has its standard errors.
+        all_stderr = all_stderr.zip(stderr).map(|(mut all, e)| {
+            all.extend(e);
+            all
+        });
         row["set"] = json!(v.set);
         row["id"] = json!(v.id);
         row["voxels"] = json!(k);
@@ -146,7 +125,9 @@ fn run(args: &Args) -> Result<()> {
     }
     let report = json!({
         "tool": "eval-rpnn", "model": args.model, "model_name": config.name, "sets": args.data,
-        "stencil_source": input.describe(), "pooled": pooled.to_json(), "volumes": volumes,
+        "stencil_source": input.describe(),
+        "pooled": group_errors(Path::new("all volumes"), all_truth, all_prediction, all_stderr.as_deref())?,
+        "volumes": volumes,
         "predict_seconds": start.elapsed().as_secs_f64(),
     });
     println!("| volume | voxels | RMSE | RMSE sRGB | ΔE2000 mean | ground-truth noise | e_true |");

@@ -141,7 +141,7 @@ fn run(args: &Args) -> Result<()> {
         bar: Box::new(|_| {}),
         epoch: 0,
         output: out.clone(),
-        config: base_config(args, &options),
+        config: base_config(args, &options, &input),
     };
     let start = json!({"event": "start", "options": options, "validation_fraction": args.validation_fraction,
                        "init": args.init, "parameters": model.parameter_count(), "data": data_json,
@@ -169,7 +169,7 @@ fn run(args: &Args) -> Result<()> {
 }
 
 /// The config of the trained model, before the run's results are added.
-fn base_config(args: &Args, options: &TrainOptions) -> ModelConfig {
+fn base_config(args: &Args, options: &TrainOptions, input: &StencilInput) -> ModelConfig {
     let mut config = ModelConfig::untrained(args.seed);
     if let Some(init) = &args.init {
         config.extra.insert("initialisation".into(), json!({"from_model": init}));
@@ -182,9 +182,7 @@ fn base_config(args: &Args, options: &TrainOptions) -> ModelConfig {
     config.description = format!(
         "m34 trained by train-rpnn on {} stencils of {} against Monte Carlo ground truth: MSE, Adam \
          lr {}, batch {}, seed {}",
-        StencilInput::from_args(&args.source, args.repnet_models.as_deref())
-            .expect("checked before training")
-            .describe(),
+        input.describe(),
         args.data.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", "),
         options.learning_rate,
         options.batch_size,

@@ -68,3 +68,39 @@ pub fn assert_close(what: &str, got: &[f32], want: &[f32], abs: f64, rel: f64) {
         want[worst.1]
     );
 }
+
+/// SplitMix64 as a stream (state += the golden gamma, then the library's finaliser): the same
+/// numbers on every machine, for the tests' synthetic data.
+pub struct SplitMix(pub u64);
+
+impl SplitMix {
+    pub fn next(&mut self) -> u64 {
+        let out = printvol::rng::splitmix64(self.0);
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        out
+    }
+
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        (self.next() >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Standard normal (Box–Muller).
+    pub fn normal(&mut self) -> f64 {
+        let u = self.uniform().max(1e-300);
+        let v = self.uniform();
+        (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
+    }
+}
+
+/// Writes a tiny representation-network config (2 layers of 16, 4 encoding frequencies) for tests
+/// that need trained networks in seconds.
+pub fn write_tiny_repnet_config(path: &Path) {
+    std::fs::write(
+        path,
+        r#"{"posenc_size": 4, "posenc_scale": 2.0, "layer_depth": 2, "layer_width": 16, "skip_connection": 4,
+            "layer_depth_2": 1, "layer_width_2": 8, "output_dimensions": 2, "batch_size": 64,
+            "learning_rate": 0.01, "final_activation": "sigmoid", "log": "No log", "epochs": 1}"#,
+    )
+    .unwrap();
+}

@@ -60,25 +60,50 @@ fn load_npy_pair(reference: &Path, prediction: &Path) -> Result<Inputs> {
             format!("shape {:?} differs from the reference {}'s {:?}", p.shape, reference.display(), r.shape),
         ));
     }
-    if r.data.is_empty() {
-        return Err(Error::format(reference, format!("empty array of shape {:?}: nothing to compare", r.shape)));
+    Inputs::from_arrays(reference, prediction, &r.shape, r.data, p.data)
+}
+
+impl Inputs {
+    /// Two arrays of one `shape` held in memory (C order), named by the paths they stand for in
+    /// messages: checked non-empty and finite, laid out as `.npy` inputs of that shape are.
+    pub fn from_arrays(
+        reference_path: &Path,
+        prediction_path: &Path,
+        shape: &[usize],
+        reference: Vec<f32>,
+        prediction: Vec<f32>,
+    ) -> Result<Inputs> {
+        let len: usize = shape.iter().product();
+        if reference.len() != len || prediction.len() != len {
+            return Err(Error::invalid(format!(
+                "{} and {}: {} and {} values for the shape {shape:?}",
+                reference_path.display(),
+                prediction_path.display(),
+                reference.len(),
+                prediction.len()
+            )));
+        }
+        if reference.is_empty() {
+            return Err(Error::format(reference_path, format!("empty array of shape {shape:?}: nothing to compare")));
+        }
+        check_finite(reference_path, &reference, shape)?;
+        check_finite(prediction_path, &prediction, shape)?;
+        let layout = Layout::of_npy(shape);
+        let srgb = layout.kind.is_colour().then(|| {
+            let encode =
+                |v: &[f32]| v.iter().map(|&x| crate::metrics::color::linear_to_srgb(x as f64) as f32).collect();
+            (encode(&reference), encode(&prediction))
+        });
+        Ok(Inputs {
+            reference_path: reference_path.to_path_buf(),
+            prediction_path: prediction_path.to_path_buf(),
+            layout,
+            reference,
+            prediction,
+            srgb,
+            images: None,
+        })
     }
-    check_finite(reference, &r.data, &r.shape)?;
-    check_finite(prediction, &p.data, &p.shape)?;
-    let layout = Layout::of_npy(&r.shape);
-    let srgb = layout.kind.is_colour().then(|| {
-        let encode = |v: &[f32]| v.iter().map(|&x| crate::metrics::color::linear_to_srgb(x as f64) as f32).collect();
-        (encode(&r.data), encode(&p.data))
-    });
-    Ok(Inputs {
-        reference_path: reference.to_path_buf(),
-        prediction_path: prediction.to_path_buf(),
-        layout,
-        reference: r.data,
-        prediction: p.data,
-        srgb,
-        images: None,
-    })
 }
 
 fn check_finite(path: &Path, data: &[f32], shape: &[usize]) -> Result<()> {

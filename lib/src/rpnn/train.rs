@@ -188,6 +188,8 @@ pub struct VolumeSamples {
     pub split_key: u64,
     /// Its voxels' indices in the dataset.
     pub voxels: Range<usize>,
+    /// The ground truth's per-value standard error, where the set lists one.
+    pub stderr: Option<PathBuf>,
     pub validation: bool,
 }
 
@@ -239,6 +241,7 @@ impl Dataset {
                     id: item.id.clone(),
                     split_key: splitmix64(splitmix64(set.seed ^ SPLIT_KEY) ^ fnv1a(item.id.as_bytes())),
                     voxels: start..start + k,
+                    stderr: item.stderr.clone(),
                     validation: false,
                 });
                 done += 1;
@@ -535,6 +538,7 @@ mod tests {
                 id: format!("v{i}"),
                 split_key: splitmix64(i as u64),
                 voxels: at..at + k,
+                stderr: None,
                 validation: false,
             });
             at += k;
