@@ -14,41 +14,70 @@ RPNN_TRAINING := out/training
 RPNN_HELDOUT := out/heldout
 TRAINING_REPNETS := out/training-repnets
 REPNET_TRAINING_BUDGET ?= 15
-FINETUNE_EPOCHS ?= 10
+FINETUNE_EPOCHS ?= 3
 # A tenth of the training rate: Adam starts with empty moments, and at 1e-3 its first steps move
 # every weight by about the rate, which undid m34 (training RMSE 0.05 -> 0.15 in the first epoch).
 FINETUNE_LR ?= 1e-4
 
-.PHONY: rpnn-model rpnn-model-gauss rpnn-model-repnet training-repnets rpnn-heldout
+# The training set: RPNN_PARTS parts of RPNN_PART_VOLUMES volumes (one seed, disjoint index ranges,
+# so `make -j` makes them in parallel and a part that exists is never made again), each volume with
+# up to RPNN_SAMPLES_PER_VOLUME surface voxels at RPNN_SPP samples per voxel and channel: 320
+# volumes, about 1.5 M (voxel, channel) samples. More voxels at fewer samples each beat fewer at
+# more for the same Monte Carlo time (README, "the training set").
+RPNN_PARTS ?= 8
+RPNN_PART_VOLUMES ?= 40
+RPNN_SAMPLES_PER_VOLUME ?= 1600
+RPNN_SPP ?= 64
+RPNN_EPOCHS ?= 12
+RPNN_PART_NAMES := $(shell seq -f 'part-%02g' 0 $$(( $(RPNN_PARTS) - 1 )))
+RPNN_TRAINING_SETS := $(addprefix $(RPNN_TRAINING)/,$(RPNN_PART_NAMES))
+RPNN_TRAINING_DATA := $(foreach s,$(RPNN_TRAINING_SETS),--data $(s))
+# Fine-tuning uses the first two parts (80 volumes).
+RPNN_FINETUNE_DATA := $(foreach s,$(wordlist 1,2,$(RPNN_TRAINING_SETS)),--data $(s))
 
-rpnn-model: $(RPNN_TRAINING)/manifest.json | build
-	$(BIN)/train-rpnn --data $(RPNN_TRAINING) --epochs 30 --seed 1 --quiet -o data/models/m34
+.PHONY: rpnn-model rpnn-model-gauss rpnn-model-repnet training-repnets rpnn-heldout rpnn-training-set
 
-$(RPNN_TRAINING)/manifest.json: | build
-	$(BIN)/make-training-set --count 24 --samples-per-volume 600 --spp 128 --seed 1 --quiet -o $(RPNN_TRAINING)
+rpnn-training-set: $(addsuffix /manifest.json,$(RPNN_TRAINING_SETS))
 
-rpnn-model-gauss: $(RPNN_TRAINING)/manifest.json | build
-	$(BIN)/train-rpnn --data $(RPNN_TRAINING) --source gauss --init $(RPNN_MODEL) --epochs $(FINETUNE_EPOCHS) --learning-rate $(FINETUNE_LR) --seed 1 --quiet -o $(RPNN_MODEL_GAUSS)
+$(RPNN_TRAINING)/part-%/manifest.json: | build
+	$(BIN)/make-training-set --count $(RPNN_PART_VOLUMES) --first $$(( 10#$* * $(RPNN_PART_VOLUMES) )) --samples-per-volume $(RPNN_SAMPLES_PER_VOLUME) --spp $(RPNN_SPP) --seed 1 --quiet -o $(@D)
 
-# One representation network per channel and training volume, trained on the voxels its stencils
-# reach (the volume's sampled surface voxels), as config-c trains them for a test volume.
-training-repnets: $(RPNN_TRAINING)/manifest.json | build
+# m34 from the reference initialisation: box stencils, MSE, Adam at 1e-3 falling on a cosine to
+# 1e-5 over RPNN_EPOCHS epochs. An interrupted run continues with
+# `train-rpnn $(RPNN_TRAINING_DATA) --resume data/models/m34 --epochs $(RPNN_EPOCHS)`.
+rpnn-model: rpnn-training-set | build
+	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --epochs $(RPNN_EPOCHS) --cosine-epochs $(RPNN_EPOCHS) --seed 1 --quiet -o data/models/m34
+
+rpnn-model-gauss: rpnn-training-set | build
+	$(BIN)/train-rpnn $(RPNN_FINETUNE_DATA) --source gauss --init $(RPNN_MODEL) --epochs $(FINETUNE_EPOCHS) --learning-rate $(FINETUNE_LR) --seed 1 --quiet -o $(RPNN_MODEL_GAUSS)
+
+# One representation network per channel and volume of a small subset of the training set (its
+# first RPNN_REPNET_VOLUMES volumes, made again as a set of their own: 45 s of networks per volume),
+# trained on the voxels its stencils reach (the volume's sampled surface voxels), as config-c
+# trains them for a test volume.
+RPNN_REPNET_VOLUMES ?= 16
+RPNN_REPNET_SET := $(RPNN_TRAINING)/repnet-subset
+$(RPNN_REPNET_SET)/manifest.json: | build
+	$(BIN)/make-training-set --count $(RPNN_REPNET_VOLUMES) --samples-per-volume $(RPNN_SAMPLES_PER_VOLUME) --spp $(RPNN_SPP) --seed 1 --quiet -o $(@D)
+
+training-repnets: $(RPNN_REPNET_SET)/manifest.json | build
 	@mkdir -p $(TRAINING_REPNETS)
-	for v in $(RPNN_TRAINING)/volumes/*.npy; do \
+	for v in $(RPNN_REPNET_SET)/volumes/*.npy; do \
 	  id=$$(basename $$v .npy); \
 	  test -f $(TRAINING_REPNETS)/$$id/2/weights.safetensors && continue; \
 	  $(BIN)/blur-pyramid --volume $$v --quiet -o $(TRAINING_REPNETS)/$$id-pyramid.npy || exit 1; \
 	  for c in 0 1 2; do \
-	    $(BIN)/train-repnet volume --pyramid $(TRAINING_REPNETS)/$$id-pyramid.npy --channel $$c --config data/configs/repnet/table-5.6.json --surface $(RPNN_TRAINING)/$${id}_positions.npy --time-budget $(REPNET_TRAINING_BUDGET) --eval-every 60 --eval-cells 8192 --quiet -o $(TRAINING_REPNETS)/$$id/$$c 2>/dev/null || exit 1; \
+	    $(BIN)/train-repnet volume --pyramid $(TRAINING_REPNETS)/$$id-pyramid.npy --channel $$c --config data/configs/repnet/table-5.6.json --surface $(RPNN_REPNET_SET)/$${id}_positions.npy --time-budget $(REPNET_TRAINING_BUDGET) --eval-every 60 --eval-cells 8192 --quiet -o $(TRAINING_REPNETS)/$$id/$$c 2>/dev/null || exit 1; \
 	  done; \
 	  rm -f $(TRAINING_REPNETS)/$$id-pyramid.npy $(TRAINING_REPNETS)/$$id-pyramid.json; \
 	done
 
 rpnn-model-repnet: training-repnets | build
-	$(BIN)/train-rpnn --data $(RPNN_TRAINING) --source repnet --repnet-models $(TRAINING_REPNETS) --init $(RPNN_MODEL) --epochs $(FINETUNE_EPOCHS) --learning-rate $(FINETUNE_LR) --seed 1 --quiet -o $(RPNN_MODEL_REPNET)
+	$(BIN)/train-rpnn --data $(RPNN_REPNET_SET) --source repnet --repnet-models $(TRAINING_REPNETS) --init $(RPNN_MODEL) --epochs $(FINETUNE_EPOCHS) --learning-rate $(FINETUNE_LR) --seed 1 --quiet -o $(RPNN_MODEL_REPNET)
 
+# 24 volumes no model saw (another seed), at 256 spp.
 $(RPNN_HELDOUT)/manifest.json: | build
-	$(BIN)/make-training-set --count 12 --seed 2 --first 1000 --samples-per-volume 600 --spp 128 --quiet -o $(RPNN_HELDOUT)
+	$(BIN)/make-training-set --count 24 --seed 2 --first 1000 --samples-per-volume 600 --spp 256 --quiet -o $(RPNN_HELDOUT)
 
 rpnn-heldout: $(RPNN_HELDOUT)/manifest.json | build
 	$(BIN)/eval-rpnn --data $(RPNN_HELDOUT) --model $(RPNN_MODEL) --source box --json $(RPNN_HELDOUT)/eval-m34-box.json --quiet

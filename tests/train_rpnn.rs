@@ -137,6 +137,87 @@ fn bad_input_fails_cleanly() {
         Some(&out),
     );
     assert_fails_cleanly(EXE, &["--data", s(set()), "--epochs", "0", "-o", s(&out)], "--epochs", Some(&out));
+
+    // A volume whose labels the materials file does not have: the error names the volume.
+    let relabelled = tmp.path().join("relabelled");
+    std::fs::create_dir_all(relabelled.join("volumes")).unwrap();
+    for entry in walk(set()) {
+        std::fs::copy(&entry, relabelled.join(entry.strip_prefix(set()).unwrap())).unwrap();
+    }
+    let manifest: Value = serde_json::from_str(&std::fs::read_to_string(set().join("manifest.json")).unwrap()).unwrap();
+    let volume = relabelled.join(manifest["items"][0]["volume"].as_str().unwrap());
+    let mut v = printvol::volume::Volume::load(&volume).unwrap();
+    let at = v.labels.iter().position(|&l| l != 0).unwrap();
+    v.labels[at] = 9;
+    v.save(&volume, None).unwrap();
+    assert_fails_cleanly(EXE, &["--data", s(&relabelled), "--epochs", "1", "-o", s(&out)], "train-00000.npy", Some(&out));
+}
+
+/// `--resume` (issue 11 item 2): 2 epochs then 2 more give bit for bit the weights, optimiser
+/// state and best model of 4 epochs in one run, with the cosine schedule and the sRGB loss; a
+/// resume on other data, with other settings or of a folder that is no training run is refused.
+#[test]
+fn two_plus_two_epochs_equal_four() {
+    let tmp = tempfile::tempdir().unwrap();
+    let t = tmp.path();
+    let common = ["--batch-size", "8", "--seed", "3", "--cosine-epochs", "4", "--loss", "srgb", "--quiet"];
+    let run = |extra: &[&str]| {
+        let mut args = vec!["--data", s(set())];
+        args.extend_from_slice(&common);
+        args.extend_from_slice(extra);
+        run_ok(EXE, &args);
+    };
+    let one = t.join("one");
+    run(&["--epochs", "4", "-o", s(&one)]);
+    let split = t.join("split");
+    run(&["--epochs", "2", "-o", s(&split)]);
+    run_ok(EXE, &["--data", s(set()), "--resume", s(&split), "--epochs", "4", "--quiet"]);
+    let bytes = |p: PathBuf| std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    for file in ["checkpoint/weights.safetensors", "checkpoint/optimiser.safetensors", "weights.safetensors"] {
+        assert!(bytes(one.join(file)) == bytes(split.join(file)), "{file} differs between 4 and 2 + 2 epochs");
+    }
+    let epochs = |m: &Path| log_lines(m).into_iter().filter(|l| l["event"] == "epoch").collect::<Vec<_>>();
+    let (a, b) = (epochs(&one), epochs(&split));
+    assert_eq!(b.len(), 4, "the resumed log appends");
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x["epoch"], y["epoch"]);
+        assert_eq!(x["validation_rmse"], y["validation_rmse"]);
+        assert_eq!(x["learning_rate"], y["learning_rate"]);
+    }
+    let rates: Vec<f64> = a.iter().map(|e| e["learning_rate"][0].as_f64().unwrap()).collect();
+    assert!(rates.windows(2).all(|w| w[1] < w[0]), "the cosine schedule falls: {rates:?}");
+    for e in &a {
+        assert!(e["validation"]["de2000_mean"].as_f64().unwrap() > 0.0, "{e}");
+        assert!(e["train"]["rmse_srgb"].as_f64().unwrap() > 0.0, "{e}");
+    }
+
+    // Nothing more to do, other settings, other data, and no training run at all are refused.
+    fn resume<'a>(extra: &[&'a str], data: &'a Path, split: &'a Path) -> Vec<&'a str> {
+        let mut args = vec!["--data", s(data), "--resume", s(split)];
+        args.extend_from_slice(extra);
+        args
+    }
+    let before = bytes(split.join("weights.safetensors"));
+    assert_fails_cleanly(EXE, &resume(&["--epochs", "4"], set(), &split), "already has 4 epochs", None);
+    assert_fails_cleanly(EXE, &resume(&["--epochs", "6", "--batch-size", "16"], set(), &split), "options.batch_size", None);
+    assert_fails_cleanly(EXE, &resume(&["--epochs", "6", "--loss", "mse"], set(), &split), "options.loss", None);
+    let other = t.join("other-set");
+    run_ok(MAKE_SET, &["--count", "2", "--seed", "9", "--samples-per-volume", "8", "--spp", "4", "--quiet", "-o", s(&other)]);
+    assert_fails_cleanly(EXE, &resume(&["--epochs", "6"], &other, &split), "data.sets", None);
+    assert!(bytes(split.join("weights.safetensors")) == before, "a refused resume changed the model");
+    // A folder of another architecture: a repnet model folder is not m34.
+    let foreign = t.join("foreign");
+    std::fs::create_dir_all(foreign.join("checkpoint")).unwrap();
+    let mut config: Value = serde_json::from_str(&std::fs::read_to_string(one.join("config.json")).unwrap()).unwrap();
+    config["architecture"] = "repnet".into();
+    std::fs::write(foreign.join("checkpoint/config.json"), config.to_string()).unwrap();
+    assert_fails_cleanly(
+        EXE,
+        &["--data", s(set()), "--resume", s(&foreign), "--epochs", "6"],
+        "architecture",
+        None,
+    );
+    assert_fails_cleanly(EXE, &["--data", s(set()), "--resume", s(&t.join("none")), "--epochs", "6"], "no checkpoint", None);
 }
 
 /// Every file under `dir` (two levels: the set and its volumes/ folder).
@@ -158,7 +239,7 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
 /// gauss; train-repnet volume + query-stencils repnet), and train-rpnn fine-tunes from --init on them.
 #[test]
 fn fine_tuning_sources_match_the_pipeline_stencils() {
-    use printvol::rpnn::train::{Dataset, StencilInput};
+    use printvol::rpnn::dataset::{Dataset, StencilInput};
     let tmp = tempfile::tempdir().unwrap();
     let t = tmp.path();
     let manifest: Value = serde_json::from_str(&std::fs::read_to_string(set().join("manifest.json")).unwrap()).unwrap();
@@ -212,9 +293,7 @@ fn fine_tuning_sources_match_the_pipeline_stencils() {
 
     let data = |input: StencilInput| {
         let d = Dataset::load(&[set().to_path_buf()], None, &input, &mut |_, _| {}).unwrap();
-        let first = &d.volumes.iter().find(|v| v.id == id).unwrap().voxels;
-        d.stencils[first.start * printvol::stencil::VALUES_PER_VOXEL..first.end * printvol::stencil::VALUES_PER_VOXEL]
-            .to_vec()
+        d.volume_stencils(d.volumes.iter().position(|v| v.id == id).unwrap()).unwrap()
     };
     common::assert_close("gauss dataset vs query-stencils", &data(StencilInput::Gauss), &gauss, 1e-7, 1e-6);
     common::assert_close(

@@ -6,11 +6,9 @@ use printvol::io::json::write_json;
 use printvol::io::npy::read_array_shaped;
 use printvol::log::{Log, run_tool};
 use printvol::materials::CHANNELS;
-use printvol::metrics::input::Inputs;
-use printvol::metrics::{Options, compare};
-use printvol::rpnn::train::{Dataset, StencilInput};
-use printvol::rpnn::{self, INPUTS};
-use printvol::stencil::VALUES_PER_VOXEL;
+use printvol::rpnn;
+use printvol::rpnn::dataset::{Dataset, Errors, SourceCache, StencilInput};
+use printvol::rpnn::train::MEMORY_BUDGET;
 use printvol::{Error, Result};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
@@ -51,27 +49,20 @@ struct Args {
     quiet: bool,
 }
 
-/// The errors of one group (a volume, or all pooled) against the ground truth, through the
-/// metrics of `metrics` (RMSE linear and sRGB, ΔE2000), and the ground truth's own noise.
+/// The errors of one group (a volume, or all pooled) against the ground truth (RMSE linear and
+/// sRGB, ΔE2000, through `metrics`), and the ground truth's own noise.
 fn group_errors(name: &Path, truth: Vec<f32>, prediction: Vec<f32>, stderr: Option<&[f32]>) -> Result<Value> {
     let values = truth.len();
-    let inputs = Inputs::from_arrays(
-        name,
-        Path::new("the model's prediction"),
-        &[values / CHANNELS, CHANNELS],
-        truth,
-        prediction,
-    )?;
-    let report = compare(&inputs, &Options::default())?;
-    let rmse = report.overall.rmse;
+    let errors = Errors::of(name, truth, prediction)?;
+    let rmse = errors.rmse;
     // Mean of stderr² over the values that have one: the ground truth's noise, independent of
     // the prediction's error, so e_true² = RMSE² − noise².
     let noise = stderr.map(|e| (e.iter().map(|&e| e as f64 * e as f64).sum::<f64>() / e.len().max(1) as f64).sqrt());
     Ok(json!({
         "values": values,
         "rmse": rmse,
-        "rmse_srgb": report.overall.rmse_srgb,
-        "de2000_mean": report.de2000.map(|d| d.mean),
+        "rmse_srgb": errors.rmse_srgb,
+        "de2000_mean": errors.de2000_mean,
         "ground_truth_noise_rmse": noise,
         "e_true": noise.map(|n| (rmse * rmse - n * n).max(0.0).sqrt()),
     }))
@@ -86,21 +77,19 @@ fn run(args: &Args) -> Result<()> {
     let log = Log::new("eval-rpnn", args.quiet);
     let input = StencilInput::from_args(&args.source, args.repnet_models.as_deref())?;
     let (model, config) = rpnn::load_model(&args.model)?;
-    let bar = log.progress(0, "stencils");
+    let bar = log.progress(0, "volumes");
     let data = Dataset::load(&args.data, args.materials.as_deref(), &input, &mut |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     })?;
     bar.finish_and_clear();
     let start = std::time::Instant::now();
+    let mut sources = SourceCache::new(&data, MEMORY_BUDGET);
     let (mut all_truth, mut all_prediction, mut all_stderr) = (Vec::new(), Vec::new(), Some(Vec::new()));
     let mut volumes = Vec::new();
     for v in &data.volumes {
         let k = v.voxels.len();
-        let x = &data.stencils[v.voxels.start * VALUES_PER_VOXEL..v.voxels.end * VALUES_PER_VOXEL];
-        debug_assert_eq!(x.len(), k * CHANNELS * INPUTS);
-        // Sample 3·voxel + channel is row 3·voxel + channel of the (3N × INPUTS) stencil matrix.
-        let prediction: Vec<f32> = model.predict(x).into_iter().map(|y| y.max(0.0)).collect();
+        let prediction = sources.predict(&model, &v.voxels.clone().collect::<Vec<_>>())?;
         let truth = data.targets[v.voxels.start * CHANNELS..v.voxels.end * CHANNELS].to_vec();
         let stderr = match &v.stderr {
             Some(path) => Some(read_array_shaped::<f32>(path, &[Some(k), Some(CHANNELS)])?.data),

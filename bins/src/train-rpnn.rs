@@ -3,8 +3,14 @@
 
 use clap::Parser;
 use printvol::log::{Log, run_tool};
+use printvol::nn::adam::Adam;
+use printvol::rpnn::checkpoint::{
+    CHECKPOINT_DIR, CheckpointState, DataIdentity, STATE_FILE, load_checkpoint, save_checkpoint,
+};
+use printvol::rpnn::dataset::{Dataset, StencilInput, VolumeSamples};
 use printvol::rpnn::train::{
-    BATCH_SIZE, Dataset, EpochReport, LEARNING_RATE, Observer, StencilInput, TrainOptions, train,
+    BATCH_SIZE, EVAL_VOXELS, EpochReport, LEARNING_RATE, Loss, MEMORY_BUDGET, Observer, Progress, Resume, Schedule,
+    TrainOptions, train,
 };
 use printvol::rpnn::{self, M34, ModelConfig};
 use printvol::stencil::VALUES_PER_VOXEL;
@@ -14,43 +20,66 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Trains the m34 network of Rittig et al. 2021 as the reference did: MSE against the Monte Carlo
-/// value of one colour channel, Keras Adam (β1 0.9, β2 0.999, ε 1e-7, no schedule), batches of 2000,
-/// one network for R, G and B (rpnn-reference.md §8).
+/// value of one colour channel, Keras Adam (β1 0.9, β2 0.999, ε 1e-7), batches of 2000, one network
+/// for R, G and B (rpnn-reference.md §8); optionally with another loss (--loss srgb|log) and a
+/// cosine learning-rate schedule (--cosine-epochs).
 ///
-/// Reads every --data folder of make-training-set, computes each volume's stencils at its sampled
-/// surface voxels and holds them in memory (35 KB per voxel); one sample is one (voxel, channel).
-/// The stencils are box means (Config A, --source box, the default, as the reference trained); for
-/// fine-tuning a trained model (--init) on the inputs Configs B and C give it, the Gaussian pyramid
-/// (--source gauss) or representation networks (--source repnet --repnet-models DIR, with
-/// DIR/<volume id>/{0,1,2} from train-repnet volume). A fraction of the volumes (chosen by a hash of the set's seed and the volume
-/// id, independent of --seed) validates.
+/// Reads every --data folder of make-training-set. Stencils are never all held (35 KB per voxel):
+/// each volume's stencil source (its label-count summed-area tables for box stencils) is built and
+/// kept up to --memory-budget-mib, and every batch's stencils are filled from them. One sample is
+/// one (voxel, channel). The stencils are box means (Config A, --source box, the default, as the
+/// reference trained); for fine-tuning a trained model (--init) on the inputs Configs B and C give
+/// it, the Gaussian pyramid (--source gauss) or representation networks (--source repnet
+/// --repnet-models DIR, with DIR/<volume id>/{0,1,2} from train-repnet volume). A fraction of the
+/// volumes (chosen by a hash of the set's seed and the volume id, independent of --seed) validates.
 ///
 /// Writes MODEL_DIR/config.json + weights.safetensors (the best epoch by validation RMSE;
 /// rewritten whenever an epoch improves on it, and marked trained with the settings and the
-/// RMSEs), MODEL_DIR/checkpoint/ (the weights after the latest epoch, e.g. for --init) and
-/// MODEL_DIR/log.jsonl (one JSON object per line: start, one per epoch, done).
+/// RMSEs), MODEL_DIR/checkpoint/ (the weights after the latest epoch, Adam's state and the run's
+/// settings: `--resume MODEL_DIR` continues from it to the same weights one run would give) and
+/// MODEL_DIR/log.jsonl (one JSON object per line: start, one per epoch with the training and
+/// validation RMSE and ΔE2000, done; appended to on resume).
 #[derive(Parser)]
 #[command(name = "train-rpnn", version, verbatim_doc_comment)]
 struct Args {
     /// A training-set folder of make-training-set (repeat for several).
     #[arg(long, value_name = "DIR", required = true)]
     data: Vec<PathBuf>,
-    /// Share of the volumes held out for validation, in [0, 1).
-    #[arg(long, default_value_t = 0.1, value_name = "F")]
-    validation_fraction: f64,
-    /// Epochs (passes over the training samples); with --time-budget an upper limit.
+    /// Share of the volumes held out for validation, in [0, 1) [default: 0.1].
+    #[arg(long, value_name = "F")]
+    validation_fraction: Option<f64>,
+    /// Train until N epochs are done (passes over the training samples, counting a resumed run's).
     #[arg(long, value_name = "N")]
     epochs: Option<usize>,
-    /// Train for about S seconds (the last epoch may end early).
+    /// Stop at the end of the epoch during which S seconds pass.
     #[arg(long, value_name = "S")]
     time_budget: Option<f64>,
-    #[arg(long, default_value_t = BATCH_SIZE, value_name = "N")]
-    batch_size: usize,
-    #[arg(long, default_value_t = LEARNING_RATE, value_name = "X")]
-    learning_rate: f64,
-    /// Seed of the initial weights and of the shuffles.
-    #[arg(long, default_value_t = 0, value_name = "N")]
-    seed: u64,
+    /// Samples per batch [default: 2000].
+    #[arg(long, value_name = "N")]
+    batch_size: Option<usize>,
+    /// Adam's learning rate (the schedule's start) [default: 0.001].
+    #[arg(long, value_name = "X")]
+    learning_rate: Option<f64>,
+    /// Cosine schedule: the rate falls to --min-learning-rate over N epochs (default: constant).
+    #[arg(long, value_name = "N")]
+    cosine_epochs: Option<usize>,
+    /// The cosine schedule's floor [default: 1e-5].
+    #[arg(long, value_name = "X", requires = "cosine_epochs")]
+    min_learning_rate: Option<f64>,
+    /// Loss per sample: mse (linear values, the reference's), srgb (MSE of sRGB-encoded values) or
+    /// log (squared difference of ln(value + 0.01)) [default: mse].
+    #[arg(long, value_parser = ["mse", "srgb", "log"], value_name = "mse|srgb|log")]
+    loss: Option<String>,
+    /// Seed of the initial weights and of the shuffles [default: 0].
+    #[arg(long, value_name = "N")]
+    seed: Option<u64>,
+    /// MiB of stencil sources held at once (the training order depends on it when the set does
+    /// not fit) [default: 2048].
+    #[arg(long, value_name = "MIB")]
+    memory_budget_mib: Option<usize>,
+    /// Training voxels evaluated exactly after every epoch, at most [default: 16384].
+    #[arg(long, value_name = "N")]
+    eval_voxels: Option<usize>,
     /// Stencils to train on: box (Config A), gauss (Config B) or repnet (Config C).
     #[arg(long, default_value = "box", value_parser = ["box", "gauss", "repnet"], value_name = "box|gauss|repnet")]
     source: String,
@@ -58,8 +87,12 @@ struct Args {
     #[arg(long, value_name = "DIR")]
     repnet_models: Option<PathBuf>,
     /// Start from this model folder's weights instead of the reference initialisation.
-    #[arg(long, value_name = "MODEL_DIR")]
+    #[arg(long, value_name = "MODEL_DIR", conflicts_with = "resume")]
     init: Option<PathBuf>,
+    /// Continue the run of this model folder from its latest checkpoint (same data and settings;
+    /// give a larger --epochs). Writes into the same folder.
+    #[arg(long, value_name = "MODEL_DIR")]
+    resume: Option<PathBuf>,
     /// Materials file for every set (default: the one each manifest names, or thesis Table 3.1).
     #[arg(long, value_name = "M.json")]
     materials: Option<PathBuf>,
@@ -69,71 +102,208 @@ struct Args {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
-    /// Output model folder (created).
-    #[arg(short = 'o', long = "output", value_name = "MODEL_DIR")]
-    output: PathBuf,
+    /// Output model folder (created); with --resume, the resumed folder.
+    #[arg(short = 'o', long = "output", value_name = "MODEL_DIR", required_unless_present = "resume")]
+    output: Option<PathBuf>,
 }
 
 /// Epochs when neither --epochs nor --time-budget is given.
 const DEFAULT_EPOCHS: usize = 10;
+const DEFAULT_VALIDATION_FRACTION: f64 = 0.1;
+const DEFAULT_MIN_LEARNING_RATE: f64 = 1e-5;
 
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
     run_tool(|| run(&args))
 }
 
-fn run(args: &Args) -> Result<()> {
-    let log = Log::new("train-rpnn", args.quiet);
-    let options = TrainOptions {
+/// The settings the command line asks for, defaults filled in.
+fn requested_options(args: &Args) -> Result<TrainOptions> {
+    let learning_rate = args.learning_rate.unwrap_or(LEARNING_RATE);
+    Ok(TrainOptions {
         epochs: match (args.epochs, args.time_budget) {
             (Some(n), _) => n,
             (None, Some(_)) => usize::MAX / 2,
             (None, None) => DEFAULT_EPOCHS,
         },
         time_budget_s: args.time_budget,
-        batch_size: args.batch_size,
-        learning_rate: args.learning_rate,
-        seed: args.seed,
+        batch_size: args.batch_size.unwrap_or(BATCH_SIZE),
+        learning_rate,
+        schedule: match args.cosine_epochs {
+            Some(epochs) => Schedule::Cosine { epochs, floor: args.min_learning_rate.unwrap_or(DEFAULT_MIN_LEARNING_RATE) },
+            None => Schedule::Constant,
+        },
+        loss: Loss::parse(args.loss.as_deref().unwrap_or("mse"))?,
+        seed: args.seed.unwrap_or(0),
+        memory_budget: args.memory_budget_mib.map_or(MEMORY_BUDGET, |m| m.saturating_mul(1 << 20)),
+        eval_voxels: args.eval_voxels.unwrap_or(EVAL_VOXELS),
+    })
+}
+
+/// Which settings the command line gave explicitly (those a resumed run must not change).
+fn given_settings(args: &Args) -> Vec<&'static str> {
+    let mut given = Vec::new();
+    let mut add = |is: bool, name: &'static str| {
+        if is {
+            given.push(name);
+        }
     };
-    options.check()?;
-    if !(0.0..1.0).contains(&args.validation_fraction) {
+    add(args.batch_size.is_some(), "batch_size");
+    add(args.learning_rate.is_some(), "learning_rate");
+    add(args.cosine_epochs.is_some() || args.min_learning_rate.is_some(), "schedule");
+    add(args.loss.is_some(), "loss");
+    add(args.seed.is_some(), "seed");
+    add(args.memory_budget_mib.is_some(), "memory_budget");
+    add(args.eval_voxels.is_some(), "eval_voxels");
+    given
+}
+
+fn run(args: &Args) -> Result<()> {
+    let log = Log::new("train-rpnn", args.quiet);
+    let requested = requested_options(args)?;
+    requested.check()?;
+    let out = match (&args.resume, &args.output) {
+        (Some(r), Some(o)) if r != o => {
+            return Err(Error::invalid(format!(
+                "--resume {} writes into that folder; -o {} differs (leave -o out)",
+                r.display(),
+                o.display()
+            )));
+        }
+        (Some(r), _) => r.clone(),
+        (None, Some(o)) => o.clone(),
+        (None, None) => return Err(Error::invalid("give -o MODEL_DIR (or --resume MODEL_DIR)")),
+    };
+    if out.is_file() {
+        return Err(Error::format(&out, "the output model folder is a file"));
+    }
+    // A resumed run takes the checkpoint's settings; the command line may only lengthen it.
+    let resumed = match &args.resume {
+        Some(dir) => {
+            let (model, adam, state) = load_checkpoint(dir, requested.learning_rate)?;
+            let state_path = dir.join(CHECKPOINT_DIR).join(STATE_FILE);
+            if requested.epochs <= state.progress.epochs_done {
+                return Err(Error::format(
+                    &state_path,
+                    format!(
+                        "nothing to do: the run already has {} epochs (give a larger --epochs)",
+                        state.progress.epochs_done
+                    ),
+                ));
+            }
+            let mut stored = state.options.clone();
+            stored.epochs = requested.epochs;
+            stored.time_budget_s = requested.time_budget_s;
+            let given = given_settings(args);
+            if let Some(field) = requested.differences(&stored).into_iter().find(|f| given.contains(f)) {
+                return Err(Error::format(
+                    &state_path,
+                    format!("field `options.{field}` differs from the command line's: a resumed run keeps its settings"),
+                ));
+            }
+            if args.validation_fraction.is_some_and(|f| f != state.data.validation_fraction) {
+                return Err(Error::format(
+                    &state_path,
+                    "field `data.validation_fraction` differs from --validation-fraction",
+                ));
+            }
+            let best_model = match state.progress.best {
+                Some(b) if b.epoch < state.progress.epochs_done => {
+                    let (best, config) = rpnn::load_model(dir)?;
+                    if config.extra.get("epoch").and_then(Value::as_u64) != Some(b.epoch as u64) {
+                        return Err(Error::format(
+                            dir.join(rpnn::CONFIG_FILE),
+                            format!("field `epoch` is not the checkpoint's best epoch {}", b.epoch),
+                        ));
+                    }
+                    best
+                }
+                _ => model.clone(),
+            };
+            Some((model, adam, state, stored, best_model))
+        }
+        None => None,
+    };
+    let options = resumed.as_ref().map_or(requested.clone(), |r| r.3.clone());
+    let validation_fraction = match &resumed {
+        Some(r) => r.2.data.validation_fraction,
+        None => args.validation_fraction.unwrap_or(DEFAULT_VALIDATION_FRACTION),
+    };
+    if !(0.0..1.0).contains(&validation_fraction) {
         return Err(Error::invalid("--validation-fraction must be in [0, 1)"));
     }
-    if args.output.is_file() {
-        return Err(Error::format(&args.output, "the output model folder is a file"));
-    }
-    let mut model = match &args.init {
-        Some(dir) => rpnn::load_model(dir)?.0,
-        None => M34::init(args.seed),
-    };
 
-    // Data: every file checked before any stencil is computed, nothing written before it loads.
+    // Data: every file checked before anything is written.
     let load_start = std::time::Instant::now();
-    let bar = log.progress(0, "stencils");
+    let bar = log.progress(0, "volumes");
     let input = StencilInput::from_args(&args.source, args.repnet_models.as_deref())?;
     let mut data = Dataset::load(&args.data, args.materials.as_deref(), &input, &mut |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     })?;
     bar.finish_and_clear();
-    data.split(args.validation_fraction)?;
+    data.split(validation_fraction)?;
+    let identity = DataIdentity {
+        sets: args.data.clone(),
+        stencil_source: input.describe(),
+        validation_fraction,
+        volumes: data.volumes.len(),
+        voxels: data.voxels(),
+        fingerprint: data.fingerprint(),
+    };
+    let (mut model, resume) = match resumed {
+        Some((model, adam, state, _, best_model)) => {
+            if state.data != identity {
+                let field = if state.data.sets != identity.sets { "data.sets" } else { "data.fingerprint" };
+                return Err(Error::format(
+                    args.resume.as_ref().unwrap().join(CHECKPOINT_DIR).join(STATE_FILE),
+                    format!(
+                        "field `{field}`: the run was trained on other data ({} volumes, {} voxels of {:?} by {}); \
+                         these are {} volumes, {} voxels of {:?} by {}",
+                        state.data.volumes,
+                        state.data.voxels,
+                        state.data.sets,
+                        state.data.stencil_source,
+                        identity.volumes,
+                        identity.voxels,
+                        identity.sets,
+                        identity.stencil_source
+                    ),
+                ));
+            }
+            (model, Some(Resume { adam, progress: state.progress, best_model }))
+        }
+        None => (
+            match &args.init {
+                Some(dir) => rpnn::load_model(dir)?.0,
+                None => M34::init(options.seed),
+            },
+            None,
+        ),
+    };
     let load_s = load_start.elapsed().as_secs_f64();
     let (train_volumes, validation_volumes): (Vec<_>, Vec<_>) = data.volumes.iter().partition(|v| !v.validation);
-    let ids = |v: &[&printvol::rpnn::train::VolumeSamples]| {
-        v.iter().map(|v| format!("{}/{}", v.set.display(), v.id)).collect::<Vec<_>>()
-    };
+    let ids = |v: &[&VolumeSamples]| v.iter().map(|v| format!("{}/{}", v.set.display(), v.id)).collect::<Vec<_>>();
+    let source_mb: f64 = data.volumes.iter().map(|v| v.source_bytes as f64).sum::<f64>() / 1e6;
     let data_json = json!({
         "sets": args.data, "volumes": data.volumes.len(), "voxels": data.voxels(),
         "train_volumes": ids(&train_volumes), "validation_volumes": ids(&validation_volumes),
         "train_samples": data.samples(false).len(), "validation_samples": data.samples(true).len(),
         "stencil_source": input.describe(), "memory_mb": round3(data.bytes() as f64 / 1e6),
-        "floats_per_voxel": VALUES_PER_VOXEL, "load_seconds": round3(load_s),
+        "stencil_sources_mb": round3(source_mb), "floats_per_voxel": VALUES_PER_VOXEL,
+        "load_seconds": round3(load_s), "fingerprint": identity.fingerprint,
     });
 
-    let out = &args.output;
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    std::fs::create_dir_all(&out).map_err(|e| Error::io(&out, e))?;
     let log_path = out.join("log.jsonl");
-    let file = std::fs::File::create(&log_path).map_err(|e| Error::io(&log_path, e))?;
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .write(true)
+        .append(resume.is_some())
+        .truncate(resume.is_none())
+        .open(&log_path)
+        .map_err(|e| Error::io(&log_path, e))?;
+    let init = args.init.clone();
     let mut observer = Epochs {
         log: &log,
         log_file: std::io::BufWriter::new(file),
@@ -141,27 +311,34 @@ fn run(args: &Args) -> Result<()> {
         bar: Box::new(|_| {}),
         epoch: 0,
         output: out.clone(),
-        config: base_config(args, &options, &input),
+        config: base_config(args, &out, &options, &input),
+        state: CheckpointState {
+            progress: Progress { epochs_done: 0, steps: 0, samples: 0, train_seconds: 0.0, best: None },
+            adam_steps: 0,
+            options: options.clone(),
+            data: identity,
+        },
     };
-    let start = json!({"event": "start", "options": options, "validation_fraction": args.validation_fraction,
-                       "init": args.init, "parameters": model.parameter_count(), "data": data_json,
+    let start = json!({"event": "start", "options": options, "validation_fraction": validation_fraction,
+                       "init": init, "resumed_from_epoch": resume.as_ref().map(|r| r.progress.epochs_done),
+                       "parameters": model.parameter_count(), "data": data_json,
                        "threads": rayon::current_num_threads()});
     observer.write(&start)?;
     log.event("start", start);
 
-    let summary = train(&mut model, &data, &options, &mut observer)?;
+    let summary = train(&mut model, &data, &options, resume, &mut observer)?;
     (observer.bar)(None);
 
     let mut config = observer.config.clone();
     config.extra.insert(
         "training".into(),
-        json!({"options": options, "validation_fraction": args.validation_fraction,
-        "init": args.init, "data": data_json, "summary": summary}),
+        json!({"options": options, "validation_fraction": validation_fraction,
+        "init": init, "data": data_json, "summary": summary}),
     );
     config.extra.insert("validation_rmse".into(), json!(summary.validation_rmse));
     config.extra.insert("train_rmse".into(), json!(summary.train_rmse));
     config.extra.insert("epoch".into(), json!(summary.best_epoch));
-    rpnn::save_model(out, &model, &config)?;
+    rpnn::save_model(&out, &model, &config)?;
     let done = json!({"event": "done", "summary": summary, "model": out});
     observer.write(&done)?;
     log.event("done", done);
@@ -169,22 +346,24 @@ fn run(args: &Args) -> Result<()> {
 }
 
 /// The config of the trained model, before the run's results are added.
-fn base_config(args: &Args, options: &TrainOptions, input: &StencilInput) -> ModelConfig {
-    let mut config = ModelConfig::untrained(args.seed);
+fn base_config(args: &Args, out: &Path, options: &TrainOptions, input: &StencilInput) -> ModelConfig {
+    let mut config = ModelConfig::untrained(options.seed);
     if let Some(init) = &args.init {
         config.extra.insert("initialisation".into(), json!({"from_model": init}));
     }
     config.name = args
         .name
         .clone()
-        .unwrap_or_else(|| args.output.file_name().map_or("m34".into(), |n| n.to_string_lossy().into_owned()));
+        .unwrap_or_else(|| out.file_name().map_or("m34".into(), |n| n.to_string_lossy().into_owned()));
     config.trained = true;
     config.description = format!(
-        "m34 trained by train-rpnn on {} stencils of {} against Monte Carlo ground truth: MSE, Adam \
-         lr {}, batch {}, seed {}",
+        "m34 trained by train-rpnn on {} stencils of {} against Monte Carlo ground truth: loss {:?}, \
+         Adam lr {} ({:?}), batch {}, seed {}",
         input.describe(),
         args.data.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", "),
+        options.loss,
         options.learning_rate,
+        options.schedule,
         options.batch_size,
         options.seed
     );
@@ -200,6 +379,8 @@ struct Epochs<'a> {
     epoch: usize,
     output: PathBuf,
     config: ModelConfig,
+    /// The checkpoint's state, its progress updated after every epoch.
+    state: CheckpointState,
 }
 
 impl Epochs<'_> {
@@ -207,7 +388,7 @@ impl Epochs<'_> {
         writeln!(self.log_file, "{v}").and_then(|_| self.log_file.flush()).map_err(|e| Error::io(&self.log_path, e))
     }
 
-    fn save(&self, dir: &Path, model: &M34, report: &EpochReport, checkpoint: bool) -> Result<()> {
+    fn config_of(&self, report: &EpochReport, checkpoint: bool) -> ModelConfig {
         let mut config = self.config.clone();
         config.extra.insert("epoch".into(), json!(report.epoch));
         config.extra.insert("validation_rmse".into(), json!(report.validation_rmse));
@@ -215,7 +396,7 @@ impl Epochs<'_> {
         if checkpoint {
             config.extra.insert("checkpoint".into(), json!("weights after the latest epoch"));
         }
-        rpnn::save_model(dir, model, &config)
+        config
     }
 }
 
@@ -232,16 +413,19 @@ impl Observer for Epochs<'_> {
         });
     }
 
-    fn step(&mut self, samples_done: usize, batch_mse: f64) {
-        (self.bar)(Some((samples_done as u64, format!("epoch {} rmse {:.4}", self.epoch, batch_mse.sqrt()))));
+    fn step(&mut self, samples_done: usize, batch_loss: f64) {
+        (self.bar)(Some((samples_done as u64, format!("epoch {} loss {:.5}", self.epoch, batch_loss))));
     }
 
-    fn epoch_end(&mut self, report: &EpochReport, model: &M34) -> Result<()> {
+    fn epoch_end(&mut self, report: &EpochReport, model: &M34, adam: &Adam, progress: &Progress) -> Result<()> {
         (self.bar)(None);
-        self.save(&self.output.join("checkpoint"), model, report, true)?;
+        // The best model first: a checkpoint never names a best epoch whose weights are missing.
         if report.best {
-            self.save(&self.output, model, report, false)?;
+            rpnn::save_model(&self.output, model, &self.config_of(report, false))?;
         }
+        self.state.progress = progress.clone();
+        self.state.adam_steps = adam.t;
+        save_checkpoint(&self.output, model, &self.config_of(report, true), adam, &self.state)?;
         let mut line = serde_json::to_value(report).expect("serialisable");
         line["event"] = json!("epoch");
         self.write(&line)?;

@@ -1,336 +1,160 @@
-//! Training m34 as the reference did (rpnn-reference.md §8): MSE on the scalar output against the
-//! Monte Carlo value of one colour channel, Keras Adam (lr 1e-3, β1 0.9, β2 0.999, ε 1e-7, no
-//! schedule), batches of 2000, one network for R, G and B.
+//! Training m34 (rpnn-reference.md §8): Keras Adam (lr 1e-3, β1 0.9, β2 0.999, ε 1e-7), batches of
+//! 2000 samples, one network for R, G and B, on the stencils of a [`Dataset`] filled per batch from
+//! its volumes' sources (never all held: a [`SourceCache`] keeps them up to a byte budget).
 //!
-//! Data are the folders of `make-training-set` (DIR/manifest.json, DIR/volumes/<id>.npy,
-//! DIR/<id>_positions.npy (K, 3) int32, DIR/<id>_appearance.npy (K, 3) float32). Every volume's
-//! stencils are computed once at load and held in memory, from the [`StencilInput`] asked for: the
-//! box stencils of Config A ([`BoxStencils`], how the reference trained), or, for fine-tuning
-//! (thesis §5.4, §6: the appearance network is sensitive to small input errors), the Gaussian
-//! pyramid's (Config B) or the representation networks' (Config C) of the same voxels:
-//! 8,748 floats (35 KB) per voxel, so 10,000 voxels hold 350 MB. A *sample* is one (voxel,
-//! channel); its input is that channel's 2,916 floats, which are consecutive in the voxel's
-//! stencil, so sample s = 3·voxel + channel is row s of the (3N × 2,916) matrix the stencils form.
+//! An epoch is one pass over every training sample. Its order: the training volumes shuffled from
+//! (seed, epoch), cut into windows whose sources fit the budget, and each window's samples
+//! shuffled from (seed, epoch, window). When every volume fits (the usual case) there is one
+//! window and the order is a plain shuffle of all samples; the sources are then built once. The
+//! last batch of a window may be short.
 //!
-//! The validation split is by volume and does not depend on the training seed: volumes are ranked
-//! by a hash of (set seed, id) and the first round(fraction · volumes) (at least one when the
-//! fraction is positive and there are two or more volumes; never all) validate.
+//! The loss ([`Loss`]) is the reference's MSE on linear values, or MSE on sRGB-encoded values, or
+//! a log loss; the learning rate is constant (the reference) or follows a cosine from the rate to
+//! a floor over a horizon of epochs, per step.
 //!
-//! An epoch is one pass over every training sample in an order shuffled from (seed, epoch); the
-//! last batch may be short. The reported training RMSE of an epoch is that of its batches as they
-//! were trained (Keras's running loss); the validation RMSE is exact, over every validation sample,
-//! after the epoch. The best epoch (lowest validation RMSE, or lowest training RMSE without a
-//! validation set) is kept and returned. Everything is deterministic for a seed: the batch gradient
-//! is summed over fixed chunks in a fixed order.
+//! After each epoch the model is evaluated exactly on every validation voxel and on a fixed subset
+//! of the training voxels: RMSE, sRGB RMSE and ΔE2000 of R, G, B. The best epoch (lowest
+//! validation RMSE, or training RMSE without a validation set) is kept.
+//!
+//! Everything is deterministic for a seed: the batch gradient is summed over fixed chunks in a
+//! fixed order, and the order of an epoch depends only on (seed, epoch). So a run can stop at any
+//! epoch's end and resume ([`Resume`]: the weights, Adam's moments and step count, the best epoch)
+//! to exactly the weights one run would have reached.
 
-use super::{INPUTS, M34};
-use crate::filters::pyramid::{Kernel, PyramidSettings, block_offset, build_pyramid, pyramid_shape};
-use crate::io::json::read_json;
-use crate::io::npy::read_array_shaped;
-use crate::materials::{CHANNELS, Materials};
+use super::M34;
+use super::dataset::{Dataset, Errors, SourceCache, windows};
+use crate::materials::CHANNELS;
 use crate::nn::adam::Adam;
-use crate::rng::{Pcg32, splitmix64};
-use crate::stencil::{
-    BoxStencils, GaussStencils, RepnetStencils, StencilSource, VALUES_PER_VOXEL, compute_stencils, read_positions,
-};
-use crate::volume::Volume;
+use crate::rng::Pcg32;
 use crate::{Error, Result};
-use serde::Serialize;
-use std::ops::Range;
-use std::path::{Path, PathBuf};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
 use std::time::Instant;
+
+pub use super::dataset::{StencilInput, VolumeSamples};
 
 /// The reference's batch size.
 pub const BATCH_SIZE: usize = 2000;
 /// Keras Adam's default learning rate.
 pub const LEARNING_RATE: f64 = 1e-3;
+/// Bytes of stencil sources held at once by default (the rest of training needs well under 1 GiB).
+pub const MEMORY_BUDGET: usize = 2 << 30;
+/// Training voxels evaluated exactly after each epoch, at most.
+pub const EVAL_VOXELS: usize = 16_384;
 /// Key of the per-epoch shuffles.
 const SHUFFLE_STREAM: u64 = 0x5348_5546_464C_45;
-/// Key of the validation ranking.
-const SPLIT_KEY: u64 = 0x5641_4C49_4441_5445;
 
-/// The files of one item of a training set, checked to exist.
-#[derive(Clone, Debug)]
-pub struct ItemFiles {
-    pub id: String,
-    pub volume: PathBuf,
-    pub positions: PathBuf,
-    pub appearance: PathBuf,
-    /// The ground truth's per-value Monte Carlo standard error, where the set has one.
-    pub stderr: Option<PathBuf>,
-}
-
-/// A training set's manifest, its items' files checked to exist.
-#[derive(Clone, Debug)]
-pub struct SetFiles {
-    pub dir: PathBuf,
-    pub seed: u64,
-    /// The materials the ground truth was rendered with: `None` for the built-in thesis table.
-    pub materials: Option<PathBuf>,
-    pub items: Vec<ItemFiles>,
-}
-
-/// Reads `dir/manifest.json` and checks that every file it lists exists.
-pub fn read_set(dir: &Path) -> Result<SetFiles> {
-    if !dir.is_dir() {
-        return Err(Error::format(dir, "no such training-set folder (make one with make-training-set)"));
-    }
-    let manifest_path = dir.join("manifest.json");
-    let manifest: serde_json::Value = read_json(&manifest_path)?;
-    let bad = |message: String| Error::format(&manifest_path, message);
-    let items = manifest["items"].as_array().ok_or_else(|| bad("no `items` list".into()))?;
-    if items.is_empty() {
-        return Err(bad("the training set has no items".into()));
-    }
-    let mut files = Vec::with_capacity(items.len());
-    for (i, item) in items.iter().enumerate() {
-        let field = |key: &str| {
-            item[key].as_str().map(str::to_string).ok_or_else(|| bad(format!("item {i} has no string `{key}`")))
-        };
-        let id = field("id")?;
-        let path = |key: &str| -> Result<PathBuf> {
-            let p = dir.join(field(key)?);
-            if !p.is_file() {
-                return Err(Error::format(&p, format!("missing: item {id:?} of {} lists it", manifest_path.display())));
-            }
-            Ok(p)
-        };
-        files.push(ItemFiles {
-            volume: path("volume")?,
-            positions: path("positions")?,
-            appearance: path("appearance")?,
-            stderr: if item["stderr"].is_string() { Some(path("stderr")?) } else { None },
-            id,
-        });
-    }
-    let materials = match manifest["materials"].as_str() {
-        None => None,
-        Some(m) if m.starts_with("thesis Table 3.1") => None,
-        Some(m) => {
-            let p = PathBuf::from(m);
-            Some(if p.is_file() { p } else { dir.join(m) })
-        }
-    };
-    Ok(SetFiles { dir: dir.to_path_buf(), seed: manifest["seed"].as_u64().unwrap_or(0), materials, items: files })
-}
-
-/// Where a [`Dataset`]'s stencils come from.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+/// The training loss per sample, of the prediction y and the target t (linear values).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum StencilInput {
-    /// Exact box means (Config A).
-    Box,
-    /// The Gaussian pyramid of each volume, built in memory as `blur-pyramid --kernel gauss`
-    /// would (Config B).
-    Gauss,
-    /// Representation networks trained on each volume: `DIR/<volume id>/{0,1,2}` as `make
-    /// config-c` trains them (Config C).
-    Repnet(PathBuf),
+pub enum Loss {
+    /// (y − t)², the reference's.
+    Mse,
+    /// (srgb(y) − srgb(t))²: weights dark values up, as the eye (and ΔE2000) does.
+    Srgb,
+    /// (ln(y + ε) − ln(t + ε))² with ε = [`LOG_EPSILON`]: a relative error.
+    Log,
 }
 
-impl StencilInput {
-    /// The command lines' `--source box|gauss|repnet` with `--repnet-models DIR`.
-    pub fn from_args(source: &str, repnet_models: Option<&Path>) -> Result<StencilInput> {
-        match (source, repnet_models) {
-            ("box", None) => Ok(StencilInput::Box),
-            ("gauss", None) => Ok(StencilInput::Gauss),
-            ("repnet", Some(dir)) => Ok(StencilInput::Repnet(dir.to_path_buf())),
-            ("repnet", None) => Err(Error::invalid("--source repnet needs --repnet-models DIR")),
-            ("box" | "gauss", Some(_)) => Err(Error::invalid("--repnet-models is only used by --source repnet")),
-            (other, _) => Err(Error::invalid(format!("--source {other}: give box, gauss or repnet"))),
+/// The offset of the log loss: a tenth of the darkest printable reflectance's order.
+pub const LOG_EPSILON: f64 = 0.01;
+
+impl Loss {
+    pub fn parse(name: &str) -> Result<Loss> {
+        match name {
+            "mse" => Ok(Loss::Mse),
+            "srgb" => Ok(Loss::Srgb),
+            "log" => Ok(Loss::Log),
+            other => Err(Error::invalid(format!("--loss {other}: give mse, srgb or log"))),
         }
     }
 
-    /// Its name in logs and model descriptions.
-    pub fn describe(&self) -> String {
+    /// The loss of one sample and its derivative in y. y ≥ 0 (m34 ends in a ReLU); t ≥ 0.
+    pub fn value_and_derivative(self, y: f64, t: f64) -> (f64, f64) {
         match self {
-            StencilInput::Box => "box (Config A)".into(),
-            StencilInput::Gauss => "gauss (Config B)".into(),
-            StencilInput::Repnet(dir) => format!("repnet (Config C) from {}", dir.display()),
-        }
-    }
-
-    /// The source of one volume's stencils.
-    fn source(
-        &self,
-        id: &str,
-        volume: &Volume,
-        materials: &Materials,
-        positions: &[[usize; 3]],
-    ) -> Result<Box<dyn StencilSource>> {
-        Ok(match self {
-            StencilInput::Box => Box::new(BoxStencils::new(volume, materials)?),
-            StencilInput::Gauss => {
-                let mut data = vec![0f32; pyramid_shape(volume).iter().product()];
-                build_pyramid(volume, materials, &PyramidSettings::new(Kernel::Gauss), |level, channel, values| {
-                    let at = block_offset(volume, channel, level);
-                    data[at..at + values.len()].copy_from_slice(values);
-                    Ok(())
-                })?;
-                Box::new(GaussStencils::new(volume.shape, data)?)
+            Loss::Mse => {
+                let e = y - t;
+                (e * e, 2.0 * e)
             }
-            StencilInput::Repnet(dir) => {
-                let mut source = RepnetStencils::load(&dir.join(id), volume.shape)?;
-                source.prepare(positions, &indicatif::ProgressBar::hidden());
-                Box::new(source)
+            Loss::Srgb => {
+                let (sy, dy) = srgb_encode(y);
+                let e = sy - srgb_encode(t).0;
+                (e * e, 2.0 * e * dy)
             }
-        })
-    }
-}
-
-/// One volume's voxels in a [`Dataset`].
-#[derive(Clone, Debug, Serialize)]
-pub struct VolumeSamples {
-    pub set: PathBuf,
-    pub id: String,
-    /// Rank key of the validation split.
-    #[serde(skip)]
-    pub split_key: u64,
-    /// Its voxels' indices in the dataset.
-    pub voxels: Range<usize>,
-    /// The ground truth's per-value standard error, where the set lists one.
-    pub stderr: Option<PathBuf>,
-    pub validation: bool,
-}
-
-/// Every volume's box stencils and Monte Carlo targets, in memory.
-pub struct Dataset {
-    /// N voxels × [`VALUES_PER_VOXEL`]: (channel, level, z, y, x, (σs, σa)) per voxel.
-    pub stencils: Vec<f32>,
-    /// N voxels × 3: linear R, G, B.
-    pub targets: Vec<f32>,
-    pub volumes: Vec<VolumeSamples>,
-}
-
-impl Dataset {
-    /// Loads the sets: for each volume, its stencils from `input` at its positions and its ground
-    /// truth. `materials` overrides the sets' own. `on_volume(done, total)` reports progress. All
-    /// files of all sets are checked to exist before any stencil is computed.
-    pub fn load(
-        dirs: &[PathBuf],
-        materials: Option<&Path>,
-        input: &StencilInput,
-        on_volume: &mut dyn FnMut(usize, usize),
-    ) -> Result<Self> {
-        if dirs.is_empty() {
-            return Err(Error::invalid("no training set given (--data DIR)"));
-        }
-        let sets = dirs.iter().map(|d| read_set(d)).collect::<Result<Vec<_>>>()?;
-        let total: usize = sets.iter().map(|s| s.items.len()).sum();
-        let (mut stencils, mut targets, mut volumes) = (Vec::new(), Vec::new(), Vec::new());
-        let mut done = 0;
-        for set in &sets {
-            let mats = Materials::load_or_default(materials.or(set.materials.as_deref()))?;
-            for item in &set.items {
-                let volume = Volume::load_checked(&item.volume, &mats)?;
-                let positions = read_positions(&item.positions, volume.shape)?;
-                let k = positions.len();
-                let appearance = read_array_shaped::<f32>(&item.appearance, &[Some(k), Some(CHANNELS)])?;
-                if let Some(bad) = appearance.data.iter().find(|v| !v.is_finite() || **v < 0.0) {
-                    return Err(Error::format(
-                        &item.appearance,
-                        format!("ground truth {bad} is not a finite value ≥ 0"),
-                    ));
-                }
-                let source = input.source(&item.id, &volume, &mats, &positions)?;
-                let start = targets.len() / CHANNELS;
-                stencils.extend_from_slice(&compute_stencils(&positions, source.as_ref()));
-                targets.extend_from_slice(&appearance.data);
-                volumes.push(VolumeSamples {
-                    set: set.dir.clone(),
-                    id: item.id.clone(),
-                    split_key: splitmix64(splitmix64(set.seed ^ SPLIT_KEY) ^ fnv1a(item.id.as_bytes())),
-                    voxels: start..start + k,
-                    stderr: item.stderr.clone(),
-                    validation: false,
-                });
-                done += 1;
-                on_volume(done, total);
+            Loss::Log => {
+                let e = (y + LOG_EPSILON).ln() - (t + LOG_EPSILON).ln();
+                (e * e, 2.0 * e / (y + LOG_EPSILON))
             }
         }
-        Ok(Dataset { stencils, targets, volumes })
     }
+}
 
-    pub fn voxels(&self) -> usize {
-        self.targets.len() / CHANNELS
+/// The sRGB transfer function of a linear value clamped to [0, 1], and its derivative (0 outside).
+fn srgb_encode(x: f64) -> (f64, f64) {
+    if x <= 0.0031308 {
+        if x < 0.0 { (0.0, 0.0) } else { (12.92 * x, 12.92) }
+    } else if x >= 1.0 {
+        (1.0, 0.0)
+    } else {
+        let p = x.powf(1.0 / 2.4);
+        (1.055 * p - 0.055, 1.055 / 2.4 * p / x)
     }
+}
 
-    /// Bytes of stencils and targets held.
-    pub fn bytes(&self) -> usize {
-        (self.stencils.len() + self.targets.len()) * std::mem::size_of::<f32>()
-    }
+/// The learning rate over training.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum Schedule {
+    Constant,
+    /// From the rate at epoch 0 to `floor` at `epochs`, half a cosine, per step; `floor` after.
+    Cosine { epochs: usize, floor: f64 },
+}
 
-    /// Marks round(`fraction` · volumes) volumes (≥ 1 when `fraction` > 0 and there are ≥ 2
-    /// volumes; never all) as validation, by their split key.
-    pub fn split(&mut self, fraction: f64) -> Result<()> {
-        if !(0.0..1.0).contains(&fraction) {
-            return Err(Error::invalid("--validation-fraction must be in [0, 1)"));
-        }
-        let n = self.volumes.len();
-        let mut count = (fraction * n as f64).round() as usize;
-        if fraction > 0.0 && n >= 2 {
-            count = count.max(1);
-        }
-        count = count.min(n.saturating_sub(1));
-        let mut order: Vec<usize> = (0..n).collect();
-        order.sort_by_key(|&i| (self.volumes[i].split_key, i));
-        for v in &mut self.volumes {
-            v.validation = false;
-        }
-        for &i in &order[..count] {
-            self.volumes[i].validation = true;
-        }
-        Ok(())
-    }
-
-    /// Sample indices (3·voxel + channel) of the training or the validation volumes.
-    pub fn samples(&self, validation: bool) -> Vec<u32> {
-        self.volumes
-            .iter()
-            .filter(|v| v.validation == validation)
-            .flat_map(|v| (v.voxels.start * CHANNELS) as u32..(v.voxels.end * CHANNELS) as u32)
-            .collect()
-    }
-
-    /// The input of sample `s`: its channel's 2,916 stencil floats.
-    pub fn input(&self, s: u32) -> &[f32] {
-        &self.stencils[s as usize * INPUTS..][..INPUTS]
-    }
-
-    /// RMSE of `model` over the training or validation volumes (`None` when there are none).
-    pub fn rmse(&self, model: &M34, validation: bool) -> Option<f64> {
-        let (mut sum, mut n) = (0f64, 0usize);
-        for v in self.volumes.iter().filter(|v| v.validation == validation) {
-            let r = v.voxels.clone();
-            let y = model.predict(&self.stencils[r.start * VALUES_PER_VOXEL..r.end * VALUES_PER_VOXEL]);
-            for (p, t) in y.iter().zip(&self.targets[r.start * CHANNELS..r.end * CHANNELS]) {
-                sum += (*p as f64 - *t as f64).powi(2);
+impl Schedule {
+    /// The rate after `progress` epochs (fractional) of a run at `rate`.
+    pub fn rate(&self, rate: f64, progress: f64) -> f64 {
+        match *self {
+            Schedule::Constant => rate,
+            Schedule::Cosine { epochs, floor } => {
+                let f = (progress / epochs as f64).clamp(0.0, 1.0);
+                floor + (rate - floor) * 0.5 * (1.0 + (std::f64::consts::PI * f).cos())
             }
-            n += y.len();
         }
-        (n > 0).then(|| (sum / n as f64).sqrt())
     }
 }
 
-fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
-}
-
-/// Settings of a training run.
-#[derive(Clone, Debug, Serialize)]
+/// Settings of a training run. All but `epochs` and `time_budget_s` must be equal for a run to
+/// resume another.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainOptions {
-    /// Upper limit of epochs.
+    /// Train until this many epochs are done (counting those of a resumed run).
     pub epochs: usize,
-    /// Stop after the step that reaches this many seconds (the epoch then ends early).
+    /// Stop at the end of the epoch during which this many seconds (of this run) pass.
     pub time_budget_s: Option<f64>,
     pub batch_size: usize,
     pub learning_rate: f64,
+    pub schedule: Schedule,
+    pub loss: Loss,
     pub seed: u64,
+    /// Bytes of stencil sources held at once.
+    pub memory_budget: usize,
+    /// Training voxels evaluated exactly after each epoch, at most.
+    pub eval_voxels: usize,
 }
 
 impl Default for TrainOptions {
     fn default() -> Self {
-        TrainOptions { epochs: 10, time_budget_s: None, batch_size: BATCH_SIZE, learning_rate: LEARNING_RATE, seed: 0 }
+        TrainOptions {
+            epochs: 10,
+            time_budget_s: None,
+            batch_size: BATCH_SIZE,
+            learning_rate: LEARNING_RATE,
+            schedule: Schedule::Constant,
+            loss: Loss::Mse,
+            seed: 0,
+            memory_budget: MEMORY_BUDGET,
+            eval_voxels: EVAL_VOXELS,
+        }
     }
 }
 
@@ -345,40 +169,102 @@ impl TrainOptions {
         if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
             return Err(Error::invalid("--learning-rate must be a positive number"));
         }
+        if let Schedule::Cosine { epochs, floor } = self.schedule
+            && (epochs == 0 || !(floor.is_finite() && floor >= 0.0 && floor <= self.learning_rate))
+        {
+            return Err(Error::invalid(
+                "--cosine-epochs must be at least 1 and --min-learning-rate in [0, --learning-rate]",
+            ));
+        }
         if let Some(s) = self.time_budget_s
             && !(s.is_finite() && s > 0.0)
         {
             return Err(Error::invalid("--time-budget must be a positive number of seconds"));
         }
+        if self.memory_budget == 0 || self.eval_voxels == 0 {
+            return Err(Error::invalid("--memory-budget and --eval-voxels must be at least 1"));
+        }
         Ok(())
+    }
+
+    /// The settings in which `self` and `other` differ, other than the run's length.
+    pub fn differences(&self, other: &TrainOptions) -> Vec<&'static str> {
+        let fields: [(&'static str, bool); 7] = [
+            ("batch_size", self.batch_size == other.batch_size),
+            ("learning_rate", self.learning_rate == other.learning_rate),
+            ("schedule", self.schedule == other.schedule),
+            ("loss", self.loss == other.loss),
+            ("seed", self.seed == other.seed),
+            ("memory_budget", self.memory_budget == other.memory_budget),
+            ("eval_voxels", self.eval_voxels == other.eval_voxels),
+        ];
+        fields.into_iter().filter(|(_, same)| !same).map(|(name, _)| name).collect()
     }
 }
 
 /// What one epoch did.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct EpochReport {
     /// From 1.
     pub epoch: usize,
     pub steps: usize,
     pub samples: usize,
-    /// RMSE of the epoch's batches as trained.
+    /// Mean loss of the epoch's batches as trained (Keras's running loss).
+    pub train_loss: f64,
+    /// The learning rate at the epoch's first and last step.
+    pub learning_rate: [f64; 2],
+    /// Exact errors after the epoch: the training subset and every validation voxel.
+    pub train: Errors,
+    pub validation: Option<Errors>,
+    /// `train.rmse` and `validation.rmse`, for the learning curves.
     pub train_rmse: f64,
     pub validation_rmse: Option<f64>,
-    /// Seconds of training steps in this epoch, and training samples per second over them.
+    /// Seconds of training steps in this epoch (with the stencils they filled), and training
+    /// samples per second over them.
     pub train_seconds: f64,
     pub samples_per_s: f64,
-    /// Seconds of the validation pass.
-    pub validation_seconds: f64,
+    /// Seconds of the evaluation after the epoch.
+    pub eval_seconds: f64,
+    /// Windows of volumes the epoch went through, and stencil sources built for it.
+    pub windows: usize,
+    pub sources_built: usize,
+    pub peak_rss_mib: Option<f64>,
     /// Whether this epoch is the best so far.
     pub best: bool,
-    /// Whether the time budget cut the epoch short.
-    pub partial: bool,
+}
+
+/// The best epoch so far: its number and score (validation RMSE, or training RMSE).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Best {
+    pub epoch: usize,
+    pub score: f64,
+    pub train_rmse: f64,
+}
+
+/// Where a run stands at an epoch's end: with the weights and Adam's state, enough to resume.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Progress {
+    pub epochs_done: usize,
+    pub steps: u64,
+    pub samples: u64,
+    pub train_seconds: f64,
+    pub best: Option<Best>,
+}
+
+/// A run to continue: the weights of its latest epoch (the model passed to [`train`]), its
+/// optimiser, its progress, and the best epoch's weights.
+pub struct Resume {
+    pub adam: Adam,
+    pub progress: Progress,
+    pub best_model: M34,
 }
 
 /// What a whole run did.
 #[derive(Clone, Debug, Serialize)]
 pub struct TrainSummary {
+    /// Epochs done in all (with a resumed run's), and in this run.
     pub epochs: usize,
+    pub epochs_this_run: usize,
     pub steps: u64,
     pub samples: u64,
     pub seconds: f64,
@@ -395,120 +281,192 @@ pub struct TrainSummary {
 /// Hooks of a training run: progress, and the end of each epoch (logs and checkpoints).
 pub trait Observer {
     fn epoch_start(&mut self, _epoch: usize, _samples: usize) {}
-    fn step(&mut self, _samples_done: usize, _batch_mse: f64) {}
-    /// `model` holds the weights after the epoch.
-    fn epoch_end(&mut self, _report: &EpochReport, _model: &M34) -> Result<()> {
+    fn step(&mut self, _samples_done: usize, _batch_loss: f64) {}
+    /// `model` holds the weights after the epoch, `adam` and `progress` the rest of a checkpoint.
+    fn epoch_end(&mut self, _report: &EpochReport, _model: &M34, _adam: &Adam, _progress: &Progress) -> Result<()> {
         Ok(())
     }
 }
 
 impl Observer for () {}
 
-/// Trains `model` on the training volumes of `data`; on return `model` holds the best epoch's
-/// weights.
+/// Trains `model` on the training volumes of `data` (continuing `resume` when given); on return
+/// `model` holds the best epoch's weights.
 pub fn train(
     model: &mut M34,
     data: &Dataset,
     options: &TrainOptions,
+    resume: Option<Resume>,
     observer: &mut dyn Observer,
 ) -> Result<TrainSummary> {
     options.check()?;
     let start = Instant::now();
-    let mut order = data.samples(false);
-    if order.is_empty() {
+    let train_volumes = data.volume_indices(false);
+    let validation_volumes = data.volume_indices(true);
+    let train_samples: usize = train_volumes.iter().map(|&v| data.volumes[v].voxels.len() * CHANNELS).sum();
+    if train_samples == 0 {
         return Err(Error::invalid("no training samples (every volume validates?)"));
     }
-    let validation_samples = data.samples(true).len();
-    let count = model.parameter_count();
-    let mut adam = Adam::new(count, options.learning_rate);
+    let validation_samples: usize =
+        validation_volumes.iter().map(|&v| data.volumes[v].voxels.len() * CHANNELS).sum();
+    let eval_train = eval_subset(data, &train_volumes, options.eval_voxels);
+    let validation_voxels: Vec<usize> =
+        validation_volumes.iter().flat_map(|&v| data.volumes[v].voxels.clone()).collect();
+
+    let (mut adam, mut progress, mut best_model) = match resume {
+        Some(r) => (r.adam, r.progress, r.best_model),
+        None => (
+            Adam::new(model.parameter_count(), options.learning_rate),
+            Progress { epochs_done: 0, steps: 0, samples: 0, train_seconds: 0.0, best: None },
+            model.clone(),
+        ),
+    };
+    if adam.len() != model.parameter_count() {
+        return Err(Error::invalid("the optimiser state does not fit the model"));
+    }
+    let first_epoch = progress.epochs_done + 1;
+    if first_epoch > options.epochs {
+        return Err(Error::invalid(format!(
+            "nothing to do: the run already has {} epochs (give a larger --epochs)",
+            progress.epochs_done
+        )));
+    }
+    let mut cache = SourceCache::new(data, options.memory_budget);
     let mut grads = M34::zeros();
-    let batch = options.batch_size.min(order.len());
-    let mut x = vec![0f32; batch * INPUTS];
+    let batch = options.batch_size.min(train_samples);
+    let mut x = vec![0f32; batch * super::INPUTS];
     let mut t = vec![0f32; batch];
-    let (mut steps, mut samples, mut train_seconds) = (0u64, 0u64, 0f64);
-    let mut best: Option<(f64, M34, EpochReport)> = None;
-    let mut epochs = 0;
-    let mut out_of_time = false;
-    for epoch in 1..=options.epochs {
-        shuffle(&mut order, Pcg32::keyed(options.seed, [SHUFFLE_STREAM, epoch as u64, 0]));
-        observer.epoch_start(epoch, order.len());
+    let loss = options.loss;
+    let loss_fn = move |y: f64, t: f64| loss.value_and_derivative(y, t);
+    for epoch in first_epoch..=options.epochs {
+        observer.epoch_start(epoch, train_samples);
+        crate::log::reset_peak_rss();
+        let builds_before = cache.builds;
         let epoch_start = Instant::now();
-        let (mut sse, mut done, mut epoch_steps) = (0f64, 0usize, 0usize);
-        for chunk in order.chunks(batch) {
-            let b = chunk.len();
-            for (i, &s) in chunk.iter().enumerate() {
-                x[i * INPUTS..(i + 1) * INPUTS].copy_from_slice(data.input(s));
-                t[i] = data.targets[s as usize];
-            }
-            let mse = model.mse_gradient(&x[..b * INPUTS], &t[..b], &mut grads);
-            if !mse.is_finite() {
-                return Err(Error::invalid(format!(
-                    "the training loss became {mse} at epoch {epoch}, step {steps}: lower --learning-rate"
-                )));
-            }
-            adam.step_segments(
-                model.tensors_mut().into_iter().map(|(_, _, p)| p).zip(grads.tensors().into_iter().map(|(_, _, g)| g)),
-            );
-            sse += mse * b as f64;
-            done += b;
-            epoch_steps += 1;
-            steps += 1;
-            samples += b as u64;
-            observer.step(done, mse);
-            if let Some(budget) = options.time_budget_s
-                && start.elapsed().as_secs_f64() >= budget
-            {
-                out_of_time = true;
-                break;
+        let mut volumes = train_volumes.clone();
+        shuffle(&mut volumes, Pcg32::keyed(options.seed, [SHUFFLE_STREAM, epoch as u64, 0]));
+        let groups = windows(&volumes, |v| data.volumes[v].source_bytes, options.memory_budget);
+        let (mut loss_sum, mut done, mut epoch_steps) = (0f64, 0usize, 0usize);
+        let mut rates = [f64::NAN; 2];
+        for (w, group) in groups.iter().enumerate() {
+            cache.hold(group)?;
+            let mut order: Vec<u32> = group
+                .iter()
+                .flat_map(|&v| {
+                    let r = &data.volumes[v].voxels;
+                    (r.start * CHANNELS) as u32..(r.end * CHANNELS) as u32
+                })
+                .collect();
+            shuffle(&mut order, Pcg32::keyed(options.seed, [SHUFFLE_STREAM, epoch as u64, w as u64 + 1]));
+            for chunk in order.chunks(batch) {
+                let b = chunk.len();
+                cache.gather(chunk, &mut x);
+                for (ti, &s) in t.iter_mut().zip(chunk) {
+                    *ti = data.targets[s as usize];
+                }
+                let batch_loss = model.loss_gradient(&x[..b * super::INPUTS], &t[..b], &loss_fn, &mut grads);
+                if !batch_loss.is_finite() {
+                    return Err(Error::invalid(format!(
+                        "the training loss became {batch_loss} at epoch {epoch}, step {}: lower --learning-rate",
+                        progress.steps
+                    )));
+                }
+                let at = (epoch - 1) as f64 + done as f64 / train_samples as f64;
+                adam.learning_rate = options.schedule.rate(options.learning_rate, at);
+                if epoch_steps == 0 {
+                    rates[0] = adam.learning_rate;
+                }
+                rates[1] = adam.learning_rate;
+                adam.step_segments(
+                    model
+                        .tensors_mut()
+                        .into_iter()
+                        .map(|(_, _, p)| p)
+                        .zip(grads.tensors().into_iter().map(|(_, _, g)| g)),
+                );
+                loss_sum += batch_loss * b as f64;
+                done += b;
+                epoch_steps += 1;
+                progress.steps += 1;
+                progress.samples += b as u64;
+                observer.step(done, batch_loss);
             }
         }
         let epoch_train_s = epoch_start.elapsed().as_secs_f64();
-        train_seconds += epoch_train_s;
-        let validation_start = Instant::now();
-        let validation_rmse = data.rmse(model, true);
-        let train_rmse = (sse / done as f64).sqrt();
-        let score = validation_rmse.unwrap_or(train_rmse);
-        let is_best = best.as_ref().is_none_or(|(s, _, _)| score < *s);
+        progress.train_seconds += epoch_train_s;
+        progress.epochs_done = epoch;
+        let eval_start = Instant::now();
+        let errors = |cache: &mut SourceCache, voxels: &[usize], name: &str| -> Result<Errors> {
+            let prediction = cache.predict(model, voxels)?;
+            let truth = voxels.iter().flat_map(|&i| data.targets[i * CHANNELS..][..CHANNELS].to_vec()).collect();
+            Errors::of(Path::new(name), truth, prediction)
+        };
+        let train_errors = errors(&mut cache, &eval_train, "the training subset")?;
+        let validation_errors = if validation_voxels.is_empty() {
+            None
+        } else {
+            Some(errors(&mut cache, &validation_voxels, "the validation volumes")?)
+        };
+        let score = validation_errors.map_or(train_errors.rmse, |e| e.rmse);
+        let is_best = progress.best.is_none_or(|b| score < b.score);
+        if is_best {
+            progress.best = Some(Best { epoch, score, train_rmse: train_errors.rmse });
+            best_model.clone_from(model);
+        }
         let report = EpochReport {
             epoch,
             steps: epoch_steps,
             samples: done,
-            train_rmse,
-            validation_rmse,
+            train_loss: loss_sum / done as f64,
+            learning_rate: rates,
+            train: train_errors,
+            validation: validation_errors,
+            train_rmse: train_errors.rmse,
+            validation_rmse: validation_errors.map(|e| e.rmse),
             train_seconds: epoch_train_s,
             samples_per_s: done as f64 / epoch_train_s.max(1e-9),
-            validation_seconds: validation_start.elapsed().as_secs_f64(),
+            eval_seconds: eval_start.elapsed().as_secs_f64(),
+            windows: groups.len(),
+            sources_built: cache.builds - builds_before,
+            peak_rss_mib: crate::log::peak_rss_mib(),
             best: is_best,
-            partial: out_of_time && done < order.len(),
         };
-        epochs = epoch;
-        observer.epoch_end(&report, model)?;
-        if is_best {
-            best = Some((score, model.clone(), report));
-        }
-        if out_of_time {
+        observer.epoch_end(&report, model, &adam, &progress)?;
+        if let Some(budget) = options.time_budget_s
+            && start.elapsed().as_secs_f64() >= budget
+        {
             break;
         }
     }
-    let (_, best_model, best_report) = best.expect("at least one epoch ran");
+    let best = progress.best.expect("an epoch ran");
+    let epochs_this_run = progress.epochs_done + 1 - first_epoch;
     *model = best_model;
+    let validation_rmse = (!validation_voxels.is_empty()).then_some(best.score);
     Ok(TrainSummary {
-        epochs,
-        steps,
-        samples,
+        epochs: progress.epochs_done,
+        epochs_this_run,
+        steps: progress.steps,
+        samples: progress.samples,
         seconds: start.elapsed().as_secs_f64(),
-        train_seconds,
-        samples_per_s: samples as f64 / train_seconds.max(1e-9),
-        best_epoch: best_report.epoch,
-        train_rmse: best_report.train_rmse,
-        validation_rmse: best_report.validation_rmse,
-        train_samples: order.len(),
+        train_seconds: progress.train_seconds,
+        samples_per_s: progress.samples as f64 / progress.train_seconds.max(1e-9),
+        best_epoch: best.epoch,
+        train_rmse: best.train_rmse,
+        validation_rmse,
+        train_samples,
         validation_samples,
     })
 }
 
+/// At most `count` training voxels, spread evenly over the training volumes' voxels.
+fn eval_subset(data: &Dataset, volumes: &[usize], count: usize) -> Vec<usize> {
+    let all: Vec<usize> = volumes.iter().flat_map(|&v| data.volumes[v].voxels.clone()).collect();
+    let stride = all.len().div_ceil(count).max(1);
+    all.into_iter().step_by(stride).collect()
+}
+
 /// Fisher–Yates with the multiply-shift bounded draw.
-fn shuffle(values: &mut [u32], mut rng: Pcg32) {
+fn shuffle<T>(values: &mut [T], mut rng: Pcg32) {
     for i in (1..values.len()).rev() {
         let j = ((rng.next_u32() as u64 * (i as u64 + 1)) >> 32) as usize;
         values.swap(i, j);
@@ -518,58 +476,6 @@ fn shuffle(values: &mut [u32], mut rng: Pcg32) {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn synthetic(voxels_per_volume: &[usize], seed: u64) -> Dataset {
-        let n: usize = voxels_per_volume.iter().sum();
-        let mut rng = Pcg32::new(seed, 1);
-        let stencils: Vec<f32> = (0..n * VALUES_PER_VOXEL).map(|_| rng.uniform() as f32 * 20.0).collect();
-        // A smooth target of the input: a function of the finest level's mean, per channel.
-        let targets: Vec<f32> = (0..n * CHANNELS)
-            .map(|s| {
-                let row = &stencils[s * INPUTS..][..324];
-                0.2 + 0.01 * row.iter().sum::<f32>() / 324.0
-            })
-            .collect();
-        let mut volumes = Vec::new();
-        let mut at = 0;
-        for (i, &k) in voxels_per_volume.iter().enumerate() {
-            volumes.push(VolumeSamples {
-                set: PathBuf::from("synthetic"),
-                id: format!("v{i}"),
-                split_key: splitmix64(i as u64),
-                voxels: at..at + k,
-                stderr: None,
-                validation: false,
-            });
-            at += k;
-        }
-        Dataset { stencils, targets, volumes }
-    }
-
-    #[test]
-    fn the_split_is_by_volume_and_never_takes_all() {
-        let mut d = synthetic(&[2, 3, 4, 5], 1);
-        d.split(0.1).unwrap();
-        assert_eq!(d.volumes.iter().filter(|v| v.validation).count(), 1);
-        d.split(0.5).unwrap();
-        assert_eq!(d.volumes.iter().filter(|v| v.validation).count(), 2);
-        let train = d.samples(false).len();
-        let val = d.samples(true).len();
-        assert_eq!(train + val, 14 * 3);
-        d.split(0.0).unwrap();
-        assert!(d.samples(true).is_empty());
-        let mut one = synthetic(&[3], 1);
-        one.split(0.5).unwrap();
-        assert!(one.samples(true).is_empty());
-        assert!(d.split(1.0).is_err());
-    }
-
-    #[test]
-    fn samples_index_the_channel_rows() {
-        let d = synthetic(&[2], 3);
-        let s = 4; // voxel 1, channel 1
-        assert_eq!(d.input(s).as_ptr(), d.stencils[VALUES_PER_VOXEL + INPUTS..].as_ptr());
-    }
 
     #[test]
     fn shuffling_is_a_permutation() {
@@ -581,20 +487,30 @@ mod tests {
     }
 
     #[test]
-    fn training_lowers_the_loss_and_is_reproducible() {
-        let data = synthetic(&[4, 4], 2);
-        let options = TrainOptions { epochs: 4, batch_size: 8, learning_rate: 1e-3, ..Default::default() };
-        let run = || {
-            let mut model = M34::init(3);
-            let before = data.rmse(&model, false).unwrap();
-            let summary = train(&mut model, &data, &options, &mut ()).unwrap();
-            (model, before, summary)
-        };
-        let (a, before, summary) = run();
-        let after = data.rmse(&a, false).unwrap();
-        assert!(after < before, "training RMSE {before} → {after}");
-        assert_eq!(summary.steps, 4 * 3);
-        let (b, _, _) = run();
-        assert_eq!(a, b, "the same seed gave different weights");
+    fn loss_derivatives_match_finite_differences() {
+        for loss in [Loss::Mse, Loss::Srgb, Loss::Log] {
+            for (y, t) in [(0.002, 0.01), (0.2, 0.05), (0.6, 0.7), (0.05, 0.05)] {
+                let (_, d) = loss.value_and_derivative(y, t);
+                let h = 1e-7;
+                let fd = (loss.value_and_derivative(y + h, t).0 - loss.value_and_derivative(y - h, t).0) / (2.0 * h);
+                assert!((d - fd).abs() <= 1e-5 * (1.0 + fd.abs()), "{loss:?} at ({y}, {t}): {d} vs {fd}");
+            }
+            assert_eq!(loss.value_and_derivative(0.3, 0.3), (0.0, 0.0), "{loss:?}");
+        }
+        // sRGB weights dark errors more than bright ones of the same linear size.
+        let dark = Loss::Srgb.value_and_derivative(0.02, 0.01).0;
+        let bright = Loss::Srgb.value_and_derivative(0.61, 0.6).0;
+        assert!(dark > 5.0 * bright, "{dark} vs {bright}");
+    }
+
+    #[test]
+    fn the_cosine_falls_from_the_rate_to_the_floor() {
+        let s = Schedule::Cosine { epochs: 4, floor: 1e-5 };
+        assert_eq!(s.rate(1e-3, 0.0), 1e-3);
+        assert!((s.rate(1e-3, 2.0) - (1e-5 + 0.5 * (1e-3 - 1e-5))).abs() < 1e-15);
+        assert!((s.rate(1e-3, 4.0) - 1e-5).abs() < 1e-15);
+        assert!((s.rate(1e-3, 9.0) - 1e-5).abs() < 1e-15);
+        assert!(s.rate(1e-3, 1.0) > s.rate(1e-3, 1.5));
+        assert_eq!(Schedule::Constant.rate(2e-3, 7.0), 2e-3);
     }
 }

@@ -82,7 +82,7 @@ pub fn value_index(channel: usize, level: usize, cell: [usize; 3], v: usize) -> 
 
 /// Something that fills one voxel's stencils (all channels and levels, [`VALUES_PER_VOXEL`] floats
 /// in the file's order) for a centre inside the volume.
-pub trait StencilSource: Sync {
+pub trait StencilSource: Sync + Send {
     fn fill(&self, centre: [usize; 3], out: &mut [f32]);
 }
 
