@@ -36,6 +36,38 @@ impl Dense {
         backward_raw(self.inputs, self.outputs, &self.weight, x, dy, batch, dx, dw, db);
     }
 
+    /// y (batch × outputs) = x · W, or y += x · W with `accumulate`; the bias is left to the
+    /// caller (see [`bias_relu`]), so that adding it costs no pass of its own.
+    pub fn forward_linear(&self, x: &[f32], batch: usize, y: &mut [f32], accumulate: bool) {
+        let (inputs, outputs) = (self.inputs, self.outputs);
+        assert!(x.len() >= batch * inputs, "dense: x too short");
+        assert!(y.len() >= batch * outputs, "dense: y too short");
+        matmul(batch, outputs, inputs, y, outputs, accumulate, x, inputs, 1, &self.weight, outputs, 1);
+    }
+
+    /// Accumulates dW += xᵀ·dy and db += Σ dy (if given).
+    pub fn backward_weights(&self, x: &[f32], dy: &[f32], batch: usize, dw: &mut [f32], db: Option<&mut [f32]>) {
+        let (inputs, outputs) = (self.inputs, self.outputs);
+        assert_eq!(dw.len(), inputs * outputs, "dense: dw has the wrong size");
+        assert!(x.len() >= batch * inputs, "dense: x too short");
+        assert!(dy.len() >= batch * outputs, "dense: dy too short");
+        if batch == 0 {
+            return;
+        }
+        matmul(inputs, outputs, batch, dw, outputs, true, x, 1, inputs, dy, outputs, 1);
+        if let Some(db) = db {
+            column_sums(dy, batch, db);
+        }
+    }
+
+    /// dx (batch × inputs) = dy · Wᵀ, or dx += dy · Wᵀ with `accumulate`.
+    pub fn backward_input(&self, dy: &[f32], batch: usize, dx: &mut [f32], accumulate: bool) {
+        let (inputs, outputs) = (self.inputs, self.outputs);
+        assert!(dy.len() >= batch * outputs, "dense: dy too short");
+        assert!(dx.len() >= batch * inputs, "dense: dx too short");
+        matmul(batch, inputs, outputs, dx, inputs, accumulate, dy, outputs, 1, &self.weight, 1, outputs);
+    }
+
     /// Weights plus biases.
     pub fn parameter_count(&self) -> usize {
         self.weight.len() + self.bias.as_ref().map_or(0, Vec::len)
@@ -94,16 +126,41 @@ pub fn backward_raw(
     matmul(inputs, outputs, batch, dw, outputs, true, x, 1, inputs, dy, outputs, 1);
     if let Some(db) = db {
         assert_eq!(db.len(), outputs, "dense: db has the wrong size");
-        for row in dy[..batch * outputs].chunks_exact(outputs) {
-            for (d, &g) in db.iter_mut().zip(row) {
-                *d += g;
-            }
-        }
+        column_sums(dy, batch, db);
     }
     if let Some(dx) = dx {
         assert!(dx.len() >= batch * inputs, "dense: dx too short");
         // dx (batch × inputs) = dy (batch × outputs) · Wᵀ (outputs × inputs)
         matmul(batch, inputs, outputs, dx, inputs, false, dy, outputs, 1, weight, 1, outputs);
+    }
+}
+
+/// db += the sum of the `batch` rows of `dy` (rows of db.len()).
+pub fn column_sums(dy: &[f32], batch: usize, db: &mut [f32]) {
+    let outputs = db.len();
+    for row in dy[..batch * outputs].chunks_exact(outputs) {
+        for (d, &g) in db.iter_mut().zip(row) {
+            *d += g;
+        }
+    }
+}
+
+/// y ← ReLU(y + b) row by row (rows of b.len()): a dense layer's bias and activation in one pass.
+pub fn bias_relu(y: &mut [f32], bias: &[f32]) {
+    for row in y.chunks_exact_mut(bias.len()) {
+        for (v, &b) in row.iter_mut().zip(bias) {
+            *v = (*v + b).max(0.0);
+        }
+    }
+}
+
+/// y ← ReLU(y + b + r) row by row (rows of b.len()), r of y's length: a residual block's sum.
+pub fn bias_residual_relu(y: &mut [f32], bias: &[f32], residual: &[f32]) {
+    assert_eq!(y.len(), residual.len(), "bias_residual_relu: lengths differ");
+    for (row, res) in y.chunks_exact_mut(bias.len()).zip(residual.chunks_exact(bias.len())) {
+        for ((v, &b), &r) in row.iter_mut().zip(bias).zip(res) {
+            *v = (*v + b + r).max(0.0);
+        }
     }
 }
 

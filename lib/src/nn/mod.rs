@@ -7,7 +7,7 @@
 pub mod adam;
 pub mod dense;
 
-pub use dense::{Dense, relu, relu_backward};
+pub use dense::{Dense, bias_relu, bias_residual_relu, column_sums, relu, relu_backward};
 
 /// Products with at least this many multiply-adds use rayon inside `gemm` (when not already on a
 /// rayon worker thread, where the caller parallelises over the batch instead).

@@ -20,12 +20,14 @@
 //! parameters. The dense layers are the shared engine [`crate::nn::Dense`] (kernels (in, out), as
 //! Keras stores them); a batch is evaluated as matrix products, batches in parallel with rayon.
 
+pub mod checkpoint;
+pub mod dataset;
 mod model_dir;
 pub mod train;
 
 pub use model_dir::{CONFIG_FILE, ModelConfig, WEIGHTS_FILE, load_model, save_model};
 
-use crate::nn::{Dense, relu, relu_backward};
+use crate::nn::{Dense, bias_relu, bias_residual_relu, column_sums, relu_backward};
 use crate::rng::Pcg32;
 use rayon::prelude::*;
 
@@ -163,6 +165,22 @@ impl M34 {
         self.layers().iter().map(|l| l.parameter_count()).sum()
     }
 
+    /// Floating-point operations of one evaluation, counted from the layer shapes (2 per
+    /// multiply-add of the matrix products; biases, ReLUs and the octant gather are not counted).
+    pub fn flops(&self) -> Flops {
+        let mac = |l: &Dense| (l.inputs * l.outputs) as u64;
+        let (levels, octants) = (LEVELS as u64, OCTANTS as u64);
+        let encoder = octants * (mac(&self.w1) + mac(&self.w2));
+        let decoder = octants * (mac(&self.d1) + mac(&self.d2) + mac(&self.d3));
+        let block = mac(&self.a) + mac(&self.p) + mac(&self.q);
+        let architecture = 2 * (levels * (encoder + block) + decoder);
+        // h_{-1} = 0: P's product at level 0 is skipped.
+        let forward = architecture - 2 * mac(&self.p);
+        // Every product once for dW and once for dx, except dx of W1 (the input's gradient).
+        let backward = 2 * forward - 2 * levels * octants * mac(&self.w1);
+        Flops { architecture, forward, backward }
+    }
+
     /// Evaluates `batch` stencils (`x`: batch × [`INPUTS`]) into `y` (batch), keeping the
     /// activations in `ws` for [`Self::backward`].
     pub fn forward(&self, x: &[f32], batch: usize, ws: &mut Workspace, y: &mut [f32]) {
@@ -171,58 +189,53 @@ impl M34 {
         let rows = batch * OCTANTS;
         let cap = ws.capacity * STATE;
         for level in 0..LEVELS {
+            // The octant gather: per stencil one pass over 480 precomputed indices.
             let mult = level_multiplier(level);
             let xs = &mut ws.x[level * cap..][..rows * OCTANT];
-            for b in 0..batch {
+            for (b, dst) in xs.chunks_exact_mut(STATE).enumerate() {
                 let slice = &x[b * INPUTS + level * LEVEL_VALUES..][..LEVEL_VALUES];
-                for (j, indices) in ws.table.iter().enumerate() {
-                    let dst = &mut xs[(b * OCTANTS + j) * OCTANT..][..OCTANT];
-                    for (d, &i) in dst.iter_mut().zip(indices) {
-                        *d = slice[i] * mult;
-                    }
+                for (d, &i) in dst.iter_mut().zip(ws.gather.iter()) {
+                    *d = slice[i as usize] * mult;
                 }
             }
+            // Encoder: u = ReLU(ReLU(x·W1 + b1)·W2 + b2), the 8 octants as rows.
             let h1 = &mut ws.h1[level * cap..][..rows * OCTANT];
-            self.w1.forward(xs, rows, h1);
-            relu(h1);
+            self.w1.forward_linear(xs, rows, h1, false);
+            bias_relu(h1, bias_of(&self.w1));
             let u = &mut ws.u[level * cap..][..batch * STATE];
-            self.w2.forward(h1, rows, u);
-            relu(u);
+            self.w2.forward_linear(h1, rows, u, false);
+            bias_relu(u, bias_of(&self.w2));
+            // Level block: a = ReLU(u·A + h_{l−1}·P + p), h = ReLU(a·Q + q + h_{l−1}).
             let a = &mut ws.a[level * cap..][..batch * STATE];
-            self.a.forward(u, batch, a);
+            self.a.forward_linear(u, batch, a, false);
             let (before, current) = ws.h.split_at_mut(level * cap);
             let h = &mut current[..batch * STATE];
-            if level == 0 {
-                let p = self.p.bias.as_ref().unwrap();
-                for row in a.chunks_exact_mut(STATE) {
-                    row.iter_mut().zip(p).for_each(|(v, b)| *v += b);
-                }
-            } else {
-                let previous = &before[(level - 1) * cap..][..batch * STATE];
-                let t = &mut ws.t[..batch * STATE];
-                self.p.forward(previous, batch, t);
-                a.iter_mut().zip(t.iter()).for_each(|(v, t)| *v += t);
-            }
-            relu(a);
-            self.q.forward(a, batch, h);
             if level > 0 {
                 let previous = &before[(level - 1) * cap..][..batch * STATE];
-                h.iter_mut().zip(previous).for_each(|(v, p)| *v += p);
+                self.p.forward_linear(previous, batch, a, true);
             }
-            relu(h);
+            bias_relu(a, bias_of(&self.p));
+            self.q.forward_linear(a, batch, h, false);
+            if level > 0 {
+                let previous = &before[(level - 1) * cap..][..batch * STATE];
+                bias_residual_relu(h, bias_of(&self.q), previous);
+            } else {
+                bias_relu(h, bias_of(&self.q));
+            }
         }
+        // Decoder on the 8 chunks of h_8, as rows.
         let h8 = &ws.h[(LEVELS - 1) * cap..][..rows * OCTANT];
         let r1 = &mut ws.r1[..rows * OCTANT];
-        self.d1.forward(h8, rows, r1);
-        relu(r1);
+        self.d1.forward_linear(h8, rows, r1, false);
+        bias_relu(r1, bias_of(&self.d1));
         let r2 = &mut ws.r2[..rows * OCTANT];
-        self.d2.forward(r1, rows, r2);
-        relu(r2);
+        self.d2.forward_linear(r1, rows, r2, false);
+        bias_relu(r2, bias_of(&self.d2));
         let o = &mut ws.o[..rows];
-        self.d3.forward(r2, rows, o);
-        relu(o);
-        for (b, out) in y[..batch].iter_mut().enumerate() {
-            *out = o[b * OCTANTS..(b + 1) * OCTANTS].iter().sum();
+        self.d3.forward_linear(r2, rows, o, false);
+        bias_relu(o, bias_of(&self.d3));
+        for (out, o) in y[..batch].iter_mut().zip(o.chunks_exact(OCTANTS)) {
+            *out = o.iter().sum();
         }
     }
 
@@ -232,62 +245,56 @@ impl M34 {
         assert!(batch <= ws.capacity && dy.len() >= batch, "rpnn backward: buffers too short");
         let rows = batch * OCTANTS;
         let cap = ws.capacity * STATE;
-        let Workspace { x, h1, u, a, h, r1, r2, o, t, g1, g2, g3, .. } = ws;
-        // Decoder: the sum of the 8 octant outputs, each ReLU'd.
-        let dz3 = &mut g3[..rows];
+        let Workspace { x, h1, u, a, h, r1, r2, o, dz, dh, da, du, dh1, .. } = ws;
+        let (dh, da, du, dh1) =
+            (&mut dh[..batch * STATE], &mut da[..batch * STATE], &mut du[..batch * STATE], &mut dh1[..rows * OCTANT]);
+        // Decoder: the sum of the 8 octant outputs, each ReLU'd (da and du serve as its scratch).
+        let dz3 = &mut dz[..rows];
         for (r, d) in dz3.iter_mut().enumerate() {
             *d = if o[r] > 0.0 { dy[r / OCTANTS] } else { 0.0 };
         }
-        let (dr2, dr1) = (&mut g1[..rows * OCTANT], &mut g2[..rows * OCTANT]);
-        let r2 = &r2[..rows * OCTANT];
-        let r1 = &r1[..rows * OCTANT];
-        self.d3.backward(r2, dz3, rows, Some(dr2), &mut grads.d3.weight, grads.d3.bias.as_deref_mut());
+        let (r1, r2) = (&r1[..rows * OCTANT], &r2[..rows * OCTANT]);
+        let (dr2, dr1) = (&mut *da, &mut *du);
+        let g = &mut *grads;
+        self.d3.backward_weights(r2, dz3, rows, &mut g.d3.weight, g.d3.bias.as_deref_mut());
+        self.d3.backward_input(dz3, rows, dr2, false);
         relu_backward(r2, dr2);
-        self.d2.backward(r1, dr2, rows, Some(dr1), &mut grads.d2.weight, grads.d2.bias.as_deref_mut());
+        self.d2.backward_weights(r1, dr2, rows, &mut g.d2.weight, g.d2.bias.as_deref_mut());
+        self.d2.backward_input(dr2, rows, dr1, false);
         relu_backward(r1, dr1);
-        // dh: gradient with respect to h_8, then h_{l−1} going down the levels.
-        let mut dh = vec![0f32; batch * STATE];
+        // dh: the gradient with respect to h_8, then h_{l−1} going down the levels.
         let h8 = &h[(LEVELS - 1) * cap..][..rows * OCTANT];
-        self.d1.backward(h8, dr1, rows, Some(&mut dh), &mut grads.d1.weight, grads.d1.bias.as_deref_mut());
-        let mut da = vec![0f32; batch * STATE];
-        let mut du = vec![0f32; batch * STATE];
-        let mut dh1 = vec![0f32; rows * OCTANT];
+        self.d1.backward_weights(h8, dr1, rows, &mut g.d1.weight, g.d1.bias.as_deref_mut());
+        self.d1.backward_input(dr1, rows, dh, false);
         for level in (0..LEVELS).rev() {
             let hl = &h[level * cap..][..batch * STATE];
             let al = &a[level * cap..][..batch * STATE];
             let ul = &u[level * cap..][..batch * STATE];
             let h1l = &h1[level * cap..][..rows * OCTANT];
             let xl = &x[level * cap..][..rows * OCTANT];
-            // h_l = ReLU(g), g = a_l·Q + q + h_{l−1}.
-            relu_backward(hl, &mut dh);
-            let dg = &dh;
-            self.q.backward(al, dg, batch, Some(&mut da), &mut grads.q.weight, grads.q.bias.as_deref_mut());
-            // a_l = ReLU(f), f = u_l·A + h_{l−1}·P + p.
-            relu_backward(al, &mut da);
-            let df = &da;
-            self.a.backward(ul, df, batch, Some(&mut du), &mut grads.a.weight, None);
-            let mut previous_grad = None;
+            // h_l = ReLU(g), g = a_l·Q + q + h_{l−1}: dh becomes dg.
+            relu_backward(hl, dh);
+            self.q.backward_weights(al, dh, batch, &mut g.q.weight, g.q.bias.as_deref_mut());
+            self.q.backward_input(dh, batch, da, false);
+            // a_l = ReLU(f), f = u_l·A + h_{l−1}·P + p: da becomes df.
+            relu_backward(al, da);
+            self.a.backward_weights(ul, da, batch, &mut g.a.weight, None);
+            self.a.backward_input(da, batch, du, false);
             if level > 0 {
+                // dh_{l−1} = dg (the residual, already in dh) + df·Pᵀ.
                 let previous = &h[(level - 1) * cap..][..batch * STATE];
-                let tp = &mut t[..batch * STATE];
-                self.p.backward(previous, df, batch, Some(tp), &mut grads.p.weight, grads.p.bias.as_deref_mut());
-                // dh_{l−1} = dg (the residual) + df·Pᵀ.
-                previous_grad = Some(dg.iter().zip(tp.iter()).map(|(g, t)| g + t).collect::<Vec<f32>>());
+                self.p.backward_weights(previous, da, batch, &mut g.p.weight, g.p.bias.as_deref_mut());
+                self.p.backward_input(da, batch, dh, true);
             } else {
                 // h_{−1} = 0: P's kernel sees nothing, its bias p still acts.
-                let db = grads.p.bias.as_mut().unwrap();
-                for row in df.chunks_exact(STATE) {
-                    db.iter_mut().zip(row).for_each(|(d, g)| *d += g);
-                }
+                column_sums(da, batch, g.p.bias.as_deref_mut().unwrap());
             }
             // Encoder: u_l = ReLU(h1·W2 + b2), h1 = ReLU(x·W1 + b1).
-            relu_backward(ul, &mut du);
-            self.w2.backward(h1l, &du, rows, Some(&mut dh1), &mut grads.w2.weight, grads.w2.bias.as_deref_mut());
-            relu_backward(h1l, &mut dh1);
-            self.w1.backward(xl, &dh1, rows, None, &mut grads.w1.weight, grads.w1.bias.as_deref_mut());
-            if let Some(g) = previous_grad {
-                dh = g;
-            }
+            relu_backward(ul, du);
+            self.w2.backward_weights(h1l, du, rows, &mut g.w2.weight, g.w2.bias.as_deref_mut());
+            self.w2.backward_input(du, rows, dh1, false);
+            relu_backward(h1l, dh1);
+            self.w1.backward_weights(xl, dh1, rows, &mut g.w1.weight, g.w1.bias.as_deref_mut());
         }
     }
 
@@ -303,64 +310,99 @@ impl M34 {
     /// [`Self::predict`] into a caller's buffer of `x.len() / INPUTS` outputs.
     pub fn predict_into(&self, x: &[f32], y: &mut [f32]) {
         assert_eq!(x.len(), y.len() * INPUTS, "rpnn predict: input and output sizes differ");
-        // One workspace per worker thread, kept between calls (allocating 22 MB per task costs
-        // page faults).
-        thread_local! {
-            static WORKSPACE: std::cell::RefCell<Option<Workspace>> = const { std::cell::RefCell::new(None) };
-        }
-        x.par_chunks(BATCH * INPUTS).zip(y.par_chunks_mut(BATCH)).for_each(|(x, y)| {
-            WORKSPACE.with(|cell| {
-                let mut slot = cell.borrow_mut();
-                let ws = slot.get_or_insert_with(|| Workspace::new(BATCH));
-                self.forward(x, y.len(), ws, y);
-            })
+        let size = chunk_size(y.len());
+        x.par_chunks(size * INPUTS).zip(y.par_chunks_mut(size)).for_each(|(x, y)| {
+            with_workspace(|ws| self.forward(x, y.len(), ws, y));
         });
     }
 }
 
+/// A layer's bias (empty for none).
+fn bias_of(layer: &Dense) -> &[f32] {
+    layer.bias.as_deref().unwrap_or(&[])
+}
+
+/// The batch of one worker for `n` evaluations: the fewest chunks of at most [`BATCH`], of equal
+/// size (so that the workers' shares are even). It depends on `n` alone, not on the thread count.
+pub fn chunk_size(n: usize) -> usize {
+    n.div_ceil(n.div_ceil(BATCH).max(1)).max(1)
+}
+
+/// Runs `f` with this thread's workspace of [`BATCH`], kept between calls (allocating 22 MB per
+/// task costs page faults).
+fn with_workspace<R>(f: impl FnOnce(&mut Workspace) -> R) -> R {
+    thread_local! {
+        static WORKSPACE: std::cell::RefCell<Option<Workspace>> = const { std::cell::RefCell::new(None) };
+    }
+    WORKSPACE.with(|cell| {
+        let mut slot = cell.borrow_mut();
+        f(slot.get_or_insert_with(|| Workspace::new(BATCH)))
+    })
+}
+
 impl M34 {
     /// The mean squared error of the predictions of `x` (n × [`INPUTS`]) against `targets` (n),
-    /// the reference's training loss, and its gradient with respect to every weight, written to
-    /// `grads` (overwritten). Chunks of [`BATCH`] run in parallel, each with its own workspace and
-    /// gradient, summed at the end.
+    /// the reference's training loss, and its gradient, written to `grads` (overwritten).
     pub fn mse_gradient(&self, x: &[f32], targets: &[f32], grads: &mut M34) -> f64 {
+        self.loss_gradient(x, targets, &|y, t| {
+            let e = y - t;
+            (e * e, 2.0 * e)
+        }, grads)
+    }
+
+    /// The mean of `loss(y, t)` over the predictions `y` of `x` (n × [`INPUTS`]) and `targets` (n),
+    /// and its gradient with respect to every weight, written to `grads` (overwritten). `loss`
+    /// returns the per-sample loss and its derivative in y. Chunks of [`chunk_size`] run in parallel,
+    /// each in its worker's workspace and into a gradient of its own; the gradients are summed in
+    /// chunk order (so the result does not depend on the thread count).
+    pub fn loss_gradient(
+        &self,
+        x: &[f32],
+        targets: &[f32],
+        loss: &(dyn Fn(f64, f64) -> (f64, f64) + Sync),
+        grads: &mut M34,
+    ) -> f64 {
         let n = targets.len();
-        assert_eq!(x.len(), n * INPUTS, "rpnn mse_gradient: inputs and targets differ in number");
-        assert!(n > 0, "rpnn mse_gradient: empty batch");
+        assert_eq!(x.len(), n * INPUTS, "rpnn loss_gradient: inputs and targets differ in number");
+        assert!(n > 0, "rpnn loss_gradient: empty batch");
+        let size = chunk_size(n);
         let partial: Vec<(f64, M34)> = x
-            .par_chunks(BATCH * INPUTS)
-            .zip(targets.par_chunks(BATCH))
+            .par_chunks(size * INPUTS)
+            .zip(targets.par_chunks(size))
             .map(|(x, t)| {
                 let batch = t.len();
-                let mut ws = Workspace::new(batch);
-                let mut y = vec![0f32; batch];
-                self.forward(x, batch, &mut ws, &mut y);
-                let mut loss = 0f64;
-                let dy: Vec<f32> = y
-                    .iter()
-                    .zip(t)
-                    .map(|(&y, &t)| {
-                        let e = y as f64 - t as f64;
-                        loss += e * e;
-                        (2.0 * e / n as f64) as f32
-                    })
-                    .collect();
                 let mut g = M34::zeros();
-                self.backward(&mut ws, batch, &dy, &mut g);
-                (loss, g)
+                let sum = with_workspace(|ws| {
+                    let mut y = [0f32; BATCH];
+                    self.forward(x, batch, ws, &mut y);
+                    let mut sum = 0f64;
+                    let mut dy = [0f32; BATCH];
+                    for ((d, &y), &t) in dy.iter_mut().zip(&y[..batch]).zip(t) {
+                        let (l, dl) = loss(y as f64, t as f64);
+                        sum += l;
+                        *d = (dl / n as f64) as f32;
+                    }
+                    self.backward(ws, batch, &dy, &mut g);
+                    sum
+                });
+                (sum, g)
             })
             .collect();
-        for (_, _, v) in grads.tensors_mut() {
-            v.fill(0.0);
+        // The partial gradients summed in chunk order, element by element, in parallel.
+        let sources: Vec<Vec<&[f32]>> =
+            partial.iter().map(|(_, g)| g.tensors().into_iter().map(|(_, _, v)| v).collect()).collect();
+        for (t, (_, _, dst)) in grads.tensors_mut().into_iter().enumerate() {
+            const CHUNK: usize = 16_384;
+            dst.par_chunks_mut(CHUNK).enumerate().for_each(|(c, dst)| {
+                let offset = c * CHUNK;
+                dst.fill(0.0);
+                for src in &sources {
+                    let src = &src[t][offset..offset + dst.len()];
+                    dst.iter_mut().zip(src).for_each(|(d, s)| *d += s);
+                }
+            });
         }
-        let mut loss = 0.0;
-        for (l, g) in partial {
-            loss += l;
-            for ((_, _, dst), (_, _, src)) in grads.tensors_mut().into_iter().zip(g.tensors()) {
-                dst.iter_mut().zip(src).for_each(|(d, s)| *d += s);
-            }
-        }
-        loss / n as f64
+        partial.iter().map(|(l, _)| l).sum::<f64>() / n as f64
     }
 }
 
@@ -376,10 +418,23 @@ fn truncated_normal(rng: &mut Pcg32, sd: f64) -> f64 {
     }
 }
 
+/// Floating-point operations per evaluation, from [`M34::flops`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Flops {
+    /// The forward pass as the network is defined: 9 levels × (8 octants × encoder 60→60→60 and the
+    /// level block's A, P, Q, 480×480 each) + 8 × decoder 60→60→60→1.
+    pub architecture: u64,
+    /// The forward pass as evaluated (without P·h₋₁ at level 0, which is zero).
+    pub forward: u64,
+    /// The backward pass as evaluated (dW and dx of every product, no dx of the input).
+    pub backward: u64,
+}
+
 /// Buffers of one worker: the activations of every level for a batch of up to `capacity`.
 pub struct Workspace {
     capacity: usize,
-    table: [[usize; OCTANT]; OCTANTS],
+    /// Per stencil, level-slice index of each of the 480 octant inputs (octant-major).
+    gather: [u16; STATE],
     /// Per level (stride capacity × 480): octant inputs, encoder hidden, u, a, h.
     x: Vec<f32>,
     h1: Vec<f32>,
@@ -390,20 +445,28 @@ pub struct Workspace {
     r1: Vec<f32>,
     r2: Vec<f32>,
     o: Vec<f32>,
-    t: Vec<f32>,
-    /// Scratch of the backward pass.
-    g1: Vec<f32>,
-    g2: Vec<f32>,
-    g3: Vec<f32>,
+    /// Scratch of the backward pass: the decoder's output gradient (capacity × 8) and the
+    /// gradients with respect to h, a, u and the encoder's hidden layer (capacity × 480 each).
+    dz: Vec<f32>,
+    dh: Vec<f32>,
+    da: Vec<f32>,
+    du: Vec<f32>,
+    dh1: Vec<f32>,
 }
 
 impl Workspace {
     pub fn new(capacity: usize) -> Self {
         let level = LEVELS * capacity * STATE;
         let one = capacity * STATE;
+        let mut gather = [0u16; STATE];
+        for (j, indices) in octant_table().iter().enumerate() {
+            for (e, &i) in indices.iter().enumerate() {
+                gather[j * OCTANT + e] = i as u16;
+            }
+        }
         Workspace {
             capacity,
-            table: octant_table(),
+            gather,
             x: vec![0.0; level],
             h1: vec![0.0; level],
             u: vec![0.0; level],
@@ -412,10 +475,11 @@ impl Workspace {
             r1: vec![0.0; one],
             r2: vec![0.0; one],
             o: vec![0.0; capacity * OCTANTS],
-            t: vec![0.0; one],
-            g1: vec![0.0; one],
-            g2: vec![0.0; one],
-            g3: vec![0.0; capacity * OCTANTS],
+            dz: vec![0.0; capacity * OCTANTS],
+            dh: vec![0.0; one],
+            da: vec![0.0; one],
+            du: vec![0.0; one],
+            dh1: vec![0.0; one],
         }
     }
 
