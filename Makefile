@@ -18,7 +18,7 @@ GENERATED_VOLUMES := edge checker stripes colorchecker sphere5mm9
 .PHONY: help build run volumes pyramid surface config-a config-b config-c config-d rpnn-model rpnn-model-present test bench update-golden venv clean
 
 help:
-	@echo "make run [VOLUME=v]          build, generate the volumes, pyramids (gauss, box), surface and Config D of v (default sphere5mm9)"
+	@echo "make run [VOLUME=v]          build, generate the volumes, Configs A, B, D of v (default sphere5mm9) and their comparison table"
 	@echo "make test                    all tests (creates .venv with numpy/scipy for the independent checks)"
 	@echo "make volumes                 the five generated volumes in data/volumes/"
 	@echo "make pyramid VOLUME=v KERNEL=gauss|box   out/v/pyramid-KERNEL.npy"
@@ -57,9 +57,12 @@ include pipelines/configs.mk
 include pipelines/models.mk
 include pipelines/report.mk
 
-# The main job on the bundled default: pyramids (Gaussian and box), surface and Config D of VOLUME.
-run: volumes pyramid surface config-d
-	$(MAKE) --no-print-directory pyramid KERNEL=box VOLUME=$(VOLUME)
+# The main job on the bundled default: Configs A, B and D of VOLUME and their comparison, ending with
+# the comparison table and the picture's path (Config C trains networks for minutes: make config-c).
+run: volumes
+	$(MAKE) --no-print-directory compare VOLUME=$(VOLUME) COMPARE_CONFIGS="a b d"
+	@cat $(OUT)/compare.md
+	@echo "picture: $(OUT)/compare.png (A, B, D side by side); every config: $(OUT)/config-*/appearance.png"
 
 # The independent checks (numpy, scipy) run from a virtual environment; Python is never in the pipeline.
 $(PYTHON): tests/python/requirements.txt
@@ -80,6 +83,7 @@ bench: build volumes $(PYTHON)
 	$(BIN)/bench-pyramid --volume data/volumes/sphere5mm9.npy --python $(PYTHON)
 	$(BIN)/bench-render --volume data/volumes/sphere5mm9.npy
 	$(BIN)/bench-repnet 2>/dev/null
+	$(BIN)/bench-rpnn 2>/dev/null
 	$(MAKE) --no-print-directory surface pyramid VOLUME=sphere5mm9 KERNEL=gauss
 	@mkdir -p out/bench
 	@bash -c "TIMEFORMAT='query-stencils --source box, all surface voxels of sphere5mm9: %R s wall'; time $(BIN)/query-stencils --source box --volume data/volumes/sphere5mm9.npy --positions out/sphere5mm9/positions.npy --quiet -o out/bench/sphere5mm9-box 2>/dev/null"

@@ -90,3 +90,24 @@ $(RPNN_MODEL_GAUSS)/weights.safetensors:
 	@echo "no fine-tuned model in $(RPNN_MODEL_GAUSS): make rpnn-model-gauss (or give RPNN_MODEL_GAUSS=DIR)"; exit 1
 $(RPNN_MODEL_REPNET)/weights.safetensors:
 	@echo "no fine-tuned model in $(RPNN_MODEL_REPNET): make rpnn-model-repnet (or give RPNN_MODEL_REPNET=DIR)"; exit 1
+
+# Studies on the first 40 training volumes (issue 11), each model scored on the held-out set:
+# - spp against voxels at equal Monte Carlo time: 1600 voxels at 32 spp or 400 at 128 spp per
+#   volume, trained for the same number of sample-steps (2 and 8 epochs);
+# - the loss: mse, srgb and log on the 32-spp set.
+RPNN_STUDY := out/rpnn-study
+.PHONY: rpnn-study
+RPNN_STUDY_MODELS := low-mse high-mse low-srgb low-log
+.SECONDARY: $(foreach m,$(RPNN_STUDY_MODELS),$(RPNN_STUDY)/$(m)/weights.safetensors)
+$(RPNN_STUDY)/low/manifest.json: | build
+	$(BIN)/make-training-set --count 40 --samples-per-volume 1600 --spp 32 --seed 1 --quiet -o $(@D)
+$(RPNN_STUDY)/high/manifest.json: | build
+	$(BIN)/make-training-set --count 40 --samples-per-volume 400 --spp 128 --seed 1 --quiet -o $(@D)
+$(RPNN_STUDY)/low-%/weights.safetensors: $(RPNN_STUDY)/low/manifest.json | build
+	$(BIN)/train-rpnn --data $(RPNN_STUDY)/low --loss $* --epochs 2 --cosine-epochs 2 --seed 1 --quiet -o $(@D)
+$(RPNN_STUDY)/high-mse/weights.safetensors: $(RPNN_STUDY)/high/manifest.json | build
+	$(BIN)/train-rpnn --data $(RPNN_STUDY)/high --epochs 8 --cosine-epochs 8 --seed 1 --quiet -o $(@D)
+$(RPNN_STUDY)/%/heldout.json: $(RPNN_STUDY)/%/weights.safetensors $(RPNN_HELDOUT)/manifest.json | build
+	$(BIN)/eval-rpnn --data $(RPNN_HELDOUT) --model $(<D) --json $@ --quiet > $(@D)/heldout.md
+rpnn-study: $(foreach m,$(RPNN_STUDY_MODELS),$(RPNN_STUDY)/$(m)/heldout.json)
+	@for m in $(RPNN_STUDY_MODELS); do printf '%s\t' $$m; tail -1 $(RPNN_STUDY)/$$m/heldout.md; done

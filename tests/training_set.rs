@@ -1,12 +1,13 @@
 mod common;
 
-// `make-training-set` and the training-volume generator (issue 6 item 3): determinism, the
-// forms' sizes and colours, the air outside them, the test volumes' exclusion, and the written
-// set (manifest against files, ground truth in range) from a tiny run of the tool.
+// `make-training-set` and the training-volume generator (issue 6 item 3, issue 11 item 1):
+// determinism, the forms' sizes and colours, the air outside them, halftoned shells 0.1–1 mm thick,
+// textured slabs, thin walls on their backing, the test volumes' exclusion, and the written set
+// (manifest against files, ground truth in range) from a tiny run of the tool.
 
 use common::{assert_fails_cleanly, run_ok};
 use printvol::generate::Generator;
-use printvol::generate::training::{self, Colour, Form, TrainingOptions, TrainingVolume};
+use printvol::generate::training::{self, Colour, Form, ShellTexture, TrainingOptions, TrainingVolume};
 use printvol::io::npy::read_array;
 use printvol::materials::{AIR, BLACK, CYAN, MAGENTA, WHITE, YELLOW};
 use printvol::volume::{PRINTER_VOXEL_MM_XYZ, Volume};
@@ -23,13 +24,58 @@ fn voxel_zyx() -> [f64; 3] {
     [z, y, x]
 }
 
-/// 40 volumes of seed 7 with the default options, made once for the tests of this file.
+/// Volumes in [`set`]: enough for every kind (shells 35 %, textured slabs 30 %, walls 15 %,
+/// patterns 20 %) to occur several times.
+const SET_SIZE: u64 = 60;
+
+/// `SET_SIZE` volumes of seed 7 with the default options, made once for the tests of this file.
 fn set() -> &'static Vec<TrainingVolume> {
     static SET: OnceLock<Vec<TrainingVolume>> = OnceLock::new();
     SET.get_or_init(|| {
         let o = TrainingOptions { seed: 7, ..Default::default() };
-        (0..40).map(|i| training::build(&o, i).unwrap()).collect()
+        (0..SET_SIZE).map(|i| training::build(&o, i).unwrap()).collect()
     })
+}
+
+/// The array axis across an axis-aligned slab or wall (its local axis 0), and whether its local
+/// low face (the textured face, the wall's side) lies on that axis's high side.
+fn thin_axis(tv: &TrainingVolume) -> (usize, bool) {
+    let r = tv.item.rotation;
+    let a = (0..3).find(|&a| r[a][0] != 0.0).unwrap();
+    assert!((r[a][0].abs() - 1.0).abs() < 1e-12, "{}: not axis-aligned: {r:?}", tv.id);
+    (a, r[a][0] < 0.0)
+}
+
+/// The voxels inside the border, as columns across `axis`, each listed from the side `from_high`
+/// (true: from the high end) inwards.
+fn columns(v: &Volume, axis: usize, from_high: bool) -> Vec<Vec<[usize; 3]>> {
+    let plane: Vec<usize> = (0..3).filter(|&a| a != axis).collect();
+    let inner = |a: usize| BORDER..v.shape[a] - BORDER;
+    let mut out = Vec::new();
+    for i in inner(plane[0]) {
+        for j in inner(plane[1]) {
+            let mut column: Vec<[usize; 3]> = inner(axis)
+                .map(|k| {
+                    let mut at = [0; 3];
+                    at[axis] = k;
+                    at[plane[0]] = i;
+                    at[plane[1]] = j;
+                    at
+                })
+                .collect();
+            if from_high {
+                column.reverse();
+            }
+            out.push(column);
+        }
+    }
+    out
+}
+
+fn count_materials(labels: impl Iterator<Item = u8>) -> usize {
+    let mut seen = [false; 256];
+    labels.for_each(|l| seen[l as usize] = true);
+    seen.iter().filter(|&&s| s).count()
 }
 
 fn every_voxel(shape: [usize; 3]) -> impl Iterator<Item = [usize; 3]> {
@@ -60,7 +106,13 @@ fn exposed(v: &Volume, at: [usize; 3]) -> bool {
 #[test]
 fn same_seed_gives_identical_volumes_and_other_seeds_differ() {
     let o = TrainingOptions { seed: 7, ..Default::default() };
-    for i in [0, 5, 13] {
+    // The first volume of every kind, and a few more.
+    let mut indices = vec![0, 5, 13];
+    for kind in ["shell", "pattern", "face", "wall"] {
+        let first = set().iter().find(|t| t.item.colour.label().split(':').next() == Some(kind));
+        indices.push(first.unwrap_or_else(|| panic!("no {kind} in the set")).index);
+    }
+    for i in indices {
         let again = training::build(&o, i).unwrap();
         assert_eq!(again.volume, set()[i as usize].volume, "volume {i}");
         assert_eq!(again.item, set()[i as usize].item, "volume {i}");
@@ -83,8 +135,16 @@ fn forms_are_within_the_size_range_and_cropped_to_a_two_voxel_border() {
             Form::Box { sides_mm } => sides_mm.to_vec(),
             Form::Cylinder { diameter_mm, height_mm } => vec![diameter_mm, height_mm],
             Form::Slab { sides_mm } => {
-                assert!((o.thin_mm[0]..=o.thin_mm[1]).contains(&sides_mm[0]), "{}: {sides_mm:?}", tv.id);
+                // Shell slabs are thin_mm thick, textured slabs slab_mm.
+                let [lo, hi] = if matches!(tv.item.colour, Colour::Face(_)) { o.slab_mm } else { o.thin_mm };
+                assert!((lo..=hi).contains(&sides_mm[0]), "{}: {sides_mm:?}", tv.id);
                 sides_mm[1..].to_vec()
+            }
+            Form::Wall { wall_mm, backing_mm, sides_mm } => {
+                assert!((o.wall_mm[0]..=o.wall_mm[1]).contains(&wall_mm), "{}: wall {wall_mm} mm", tv.id);
+                let backing = (o.backing_mm[0]..=o.backing_mm[1]).contains(&backing_mm);
+                assert!(backing || backing_mm == 0.0, "{}: backing {backing_mm} mm", tv.id);
+                sides_mm.to_vec()
             }
             Form::Torus { major_mm, minor_mm } => {
                 assert!(minor_mm < major_mm, "{}: tube wider than the ring", tv.id);
@@ -138,10 +198,11 @@ fn every_voxel_outside_the_form_is_air_and_inside_is_material() {
                         assert!(solid, "{} {at:?}: hole in the sphere", tv.id);
                     }
                 }
-                Form::Box { sides_mm } if !tv.item.rotated => {
+                Form::Box { .. } | Form::Slab { .. } | Form::Wall { .. } if !tv.item.rotated => {
                     // Axis-aligned, the local axes permuted: the sides along the array axes.
                     let r = &tv.item.rotation;
-                    let sides_mm: [f64; 3] = std::array::from_fn(|a| (0..3).map(|b| r[a][b].abs() * sides_mm[b]).sum());
+                    let local = tv.item.form.half_extent().map(|h| 2.0 * h);
+                    let sides_mm: [f64; 3] = std::array::from_fn(|a| (0..3).map(|b| r[a][b].abs() * local[b]).sum());
                     let outside = (0..3).any(|a| p[a].abs() > sides_mm[a] / 2.0 + slack);
                     let inside = (0..3).all(|a| p[a].abs() < sides_mm[a] / 2.0 - slack);
                     assert!(!outside || !solid, "{} {at:?}: material outside the box", tv.id);
@@ -152,15 +213,15 @@ fn every_voxel_outside_the_form_is_air_and_inside_is_material() {
         }
     }
     let spheres = set().iter().filter(|t| matches!(t.item.form, Form::Sphere { .. })).count();
-    assert!(spheres >= 2, "only {spheres} spheres among 40 volumes");
+    assert!(spheres >= 2, "only {spheres} spheres among {SET_SIZE} volumes");
 }
 
 #[test]
 fn shells_have_a_white_core_and_a_coloured_mostly_white_shell() {
     let mut inks_seen = BTreeMap::new();
-    let mut shell_white = Vec::new();
+    let (mut smooth_white, mut image_white) = (Vec::new(), Vec::new());
     for tv in set() {
-        let Colour::Shell { shell_mm, .. } = tv.item.colour else { continue };
+        let Colour::Shell { shell_mm, ref texture, .. } = tv.item.colour else { continue };
         let vol = &tv.volume;
         let (mut core, mut surface, mut surface_white) = (0usize, 0usize, 0usize);
         for at in every_voxel(vol.shape) {
@@ -186,16 +247,155 @@ fn shells_have_a_white_core_and_a_coloured_mostly_white_shell() {
         assert!(core > 0, "{}: no white core", tv.id);
         let white = surface_white as f64 / surface as f64;
         assert!(white < 1.0, "{}: the visible shell has no colour", tv.id);
-        shell_white.push(white);
+        match texture {
+            ShellTexture::Smooth(_) => smooth_white.push(white),
+            ShellTexture::Image { .. } => image_white.push(white),
+        }
     }
-    assert!(shell_white.len() >= 20, "only {} shell volumes among 40", shell_white.len());
+    assert!(smooth_white.len() >= 8, "only {} smooth shells among {SET_SIZE} volumes", smooth_white.len());
+    assert!(image_white.len() >= 4, "only {} image shells among {SET_SIZE} volumes", image_white.len());
     for (ink, name) in [(CYAN, "cyan"), (MAGENTA, "magenta"), (YELLOW, "yellow"), (BLACK, "black")] {
         assert!(inks_seen.get(&ink).copied().unwrap_or(0) > 100, "{name} is (nearly) absent: {inks_seen:?}");
     }
-    shell_white.sort_by(f64::total_cmp);
-    let median = shell_white[shell_white.len() / 2];
-    assert!(median > 0.65, "the median visible shell is only {median:.2} white: {shell_white:?}");
-    assert!(shell_white[0] > 0.4, "a shell is nearly all ink: {shell_white:?}");
+    // Smooth fields are light tints; colour images carry more ink (saturated, full-colour cells).
+    let median = |w: &mut Vec<f64>| {
+        w.sort_by(f64::total_cmp);
+        w[w.len() / 2]
+    };
+    let smooth = median(&mut smooth_white);
+    assert!(smooth > 0.65, "the median smooth visible shell is only {smooth:.2} white: {smooth_white:?}");
+    assert!(smooth_white[0] > 0.4, "a smooth shell is nearly all ink: {smooth_white:?}");
+    let image = median(&mut image_white);
+    assert!(image < smooth, "image shells ({image_white:?}) are no more coloured than smooth ones ({smooth_white:?})");
+}
+
+#[test]
+fn halftoned_shells_are_0_1_to_1_mm_thick_and_ink_runs_through_them() {
+    let o = TrainingOptions::default();
+    assert_eq!(o.shell_mm, [0.1, 1.0]);
+    let mut thick = 0;
+    for tv in set() {
+        let Colour::Shell { shell_mm, .. } = tv.item.colour else { continue };
+        let cap = 0.4 * tv.item.form.inner_radius();
+        assert!(shell_mm <= o.shell_mm[1], "{}: shell {shell_mm} mm", tv.id);
+        // Below 0.1 mm only where the form is too thin for more (0.4 of its inner radius).
+        assert!(shell_mm >= o.shell_mm[0] || shell_mm == cap, "{}: shell {shell_mm} mm, cap {cap} mm", tv.id);
+        if shell_mm < 0.3 {
+            continue;
+        }
+        thick += 1;
+        // The ink reaches the shell's depth: the deepest inked voxel lies in its lower half.
+        let vol = &tv.volume;
+        let deepest = every_voxel(vol.shape)
+            .filter(|&at| ![AIR, WHITE].contains(&get(vol, at)))
+            .map(|at| -tv.item.sdf_at_voxel(at))
+            .fold(0.0, f64::max);
+        assert!(
+            deepest > 0.5 * shell_mm && deepest < shell_mm + 1e-9,
+            "{}: ink {deepest} mm deep in a {shell_mm} mm shell",
+            tv.id
+        );
+    }
+    assert!(thick >= 3, "only {thick} shells of 0.3 mm or more");
+}
+
+#[test]
+fn textured_slabs_show_their_design_on_the_face_over_the_backing() {
+    let o = TrainingOptions::default();
+    let v = voxel_zyx();
+    let mut faces = 0;
+    for tv in set() {
+        let Colour::Face(face) = &tv.item.colour else { continue };
+        faces += 1;
+        let Form::Slab { sides_mm } = tv.item.form else { panic!("{}: a textured slab is a slab", tv.id) };
+        assert!(!tv.item.rotated, "{}", tv.id);
+        let (axis, from_high) = thin_axis(tv);
+        let vol = &tv.volume;
+        // The slab is solid inside its border (axis-aligned box).
+        assert_eq!(vol.material_voxels(), vol.shape.iter().map(|n| n - 2 * BORDER).product::<usize>(), "{}", tv.id);
+        // At least two materials on the textured face, the outermost layer across the thin axis.
+        let cols = columns(vol, axis, from_high);
+        let on_face = count_materials(cols.iter().map(|c| get(vol, c[0])));
+        assert!(on_face >= 2, "{}: {} shows {on_face} material on its face", tv.id, tv.item.colour.label());
+        let thickness = sides_mm[0];
+        assert!(face.depth_mm >= o.layer_mm[0].min(thickness) && face.depth_mm <= thickness, "{}: {face:?}", tv.id);
+        match face.backing {
+            None => assert_eq!(face.depth_mm, thickness, "{}: no backing under a partial layer", tv.id),
+            Some(backing) => {
+                // Below the top layer (at least a voxel deep), every voxel is the backing.
+                let layer_voxels = (face.depth_mm.max(v[axis]) / v[axis]).ceil() as usize;
+                let mut under = 0;
+                for column in &cols {
+                    for &at in column.iter().skip(layer_voxels) {
+                        assert_eq!(get(vol, at), backing, "{} {at:?}: not the backing", tv.id);
+                        under += 1;
+                    }
+                }
+                let room = cols[0].len() > layer_voxels;
+                assert!(!room || under > 0, "{}: no backing shows under a {} mm layer", tv.id, face.depth_mm);
+            }
+        }
+    }
+    assert!(faces >= 8, "only {faces} textured slabs among {SET_SIZE} volumes");
+}
+
+#[test]
+fn thin_walls_are_0_2_to_2_mm_thick_and_touch_their_backing() {
+    let o = TrainingOptions::default();
+    let v = voxel_zyx();
+    let (mut backed, mut free) = (0, 0);
+    for tv in set() {
+        let Colour::Wall(wall) = &tv.item.colour else { continue };
+        let Form::Wall { wall_mm, backing_mm, .. } = tv.item.form else { panic!("{}: a wall is a wall", tv.id) };
+        assert!((0.2..=2.0).contains(&wall_mm), "{}: wall {wall_mm} mm", tv.id);
+        let (axis, from_high) = thin_axis(tv);
+        let vol = &tv.volume;
+        // Wall and backing are one solid box, no air between them.
+        assert_eq!(vol.material_voxels(), vol.shape.iter().map(|n| n - 2 * BORDER).product::<usize>(), "{}", tv.id);
+        let measured = (vol.shape[axis] - 2 * BORDER) as f64 * v[axis];
+        let total = wall_mm + backing_mm;
+        assert!((measured - total).abs() <= v[axis] + 1e-9, "{}: {measured} mm thick, drawn {total} mm", tv.id);
+        match wall.backing {
+            None => {
+                assert_eq!(backing_mm, 0.0, "{}", tv.id);
+                free += 1;
+            }
+            Some(backing) => {
+                assert!(backing_mm > 0.0 && training::PRINTING.contains(&backing), "{}: {wall:?}", tv.id);
+                backed += 1;
+                // Behind the wall only the backing; the wall's own thickness, measured as the
+                // deepest voxel of another material, is the drawn one within a voxel.
+                let mut wall_voxels = 0;
+                for column in columns(vol, axis, from_high) {
+                    let last_other = column.iter().rposition(|&at| get(vol, at) != backing).map_or(0, |k| k + 1);
+                    wall_voxels = wall_voxels.max(last_other);
+                    assert_eq!(get(vol, *column.last().unwrap()), backing, "{}: the back is not the backing", tv.id);
+                }
+                let wall_measured = wall_voxels as f64 * v[axis];
+                assert!(
+                    (wall_measured - wall_mm).abs() <= v[axis] + 1e-9,
+                    "{}: wall {wall_measured} mm thick before the backing, drawn {wall_mm} mm",
+                    tv.id
+                );
+            }
+        }
+    }
+    assert!(backed >= 2 && free >= 1, "walls: {backed} backed, {free} free-standing among {SET_SIZE} volumes");
+    assert_eq!(o.wall_mm, [0.2, 2.0]);
+}
+
+#[test]
+fn volumes_stay_within_max_voxels() {
+    let o = TrainingOptions::default();
+    for tv in set() {
+        assert!(tv.volume.len() <= o.max_voxels, "{}: {} voxels", tv.id, tv.volume.len());
+    }
+    // A tight cap is met too, by drawing smaller forms.
+    let small = TrainingOptions { seed: 7, max_voxels: 150_000, ..Default::default() };
+    for i in 0..20 {
+        let tv = training::build(&small, i).unwrap();
+        assert!(tv.volume.len() <= small.max_voxels, "{}: {} voxels", tv.id, tv.volume.len());
+    }
 }
 
 #[test]
@@ -233,7 +433,7 @@ fn the_five_test_volumes_are_never_generated() {
         assert!(test.iter().all(|t| t != &tv.volume), "{} is a test volume", tv.id);
     }
     let redrawn = set().iter().filter(|t| t.item.attempt > 0).count();
-    assert!(redrawn <= 2, "{redrawn} of 40 volumes were redrawn: the exclusion is hit too often");
+    assert!(redrawn <= 3, "{redrawn} of {SET_SIZE} volumes were redrawn: the exclusion is hit too often");
 }
 
 /// Runs the tool into `dir` with a tiny set: 2 volumes of 1–2 mm, 8 samples, 8 spp.

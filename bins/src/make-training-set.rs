@@ -15,10 +15,17 @@ use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
 
-/// Draws --count random training volumes (shells: spheres, boxes, cylinders, thin slabs, tori with a
-/// white core and a halftoned C/M/Y/K/W shell; full-depth stripe, checker and blob patterns of the
-/// five materials) and renders the ground truth (mc-render's quantity, pipeline.md §5) at a random
-/// subset of each one's surface voxels.
+/// Draws --count random training volumes and renders the ground truth (mc-render's quantity,
+/// pipeline.md §5) at a random subset of each one's surface voxels. Four kinds (default shares):
+/// shells (35 %: spheres, boxes, cylinders, thin slabs, tori of 1–5 mm with a white core and a
+/// halftoned C/M/Y/K/W shell 0.1–1 mm thick, coloured by a smooth light field or, in half of them,
+/// a random colour image projected onto the surface); textured slabs (30 %: 0.3–3 mm thin across
+/// any axis, a 2D design on the face — sharp edges, checkers and stripes of 0.1–2 mm period at any
+/// orientation, patches, gradients, text-like strokes, colour images, tints — in materials or
+/// halftoned, through a top layer 0.05 mm deep to the full thickness over a backing); thin walls
+/// (15 %: 0.2–2 mm, coloured through, on a touching block of black, white or a full ink, or
+/// free-standing); full-depth stripe, checker and blob patterns of the five materials (20 %).
+/// The manifest's `colour` names each one's kind and design (e.g. `face:strokes`).
 ///
 /// Writes, for each volume <id> = train-<index>: DIR/volumes/<id>.npy with its .json sidecar (whose
 /// `generator` field holds the options and what was drawn), DIR/<id>_positions.npy (K, 3) int32
@@ -45,7 +52,8 @@ struct Args {
     #[arg(long, default_value_t = 256)]
     spp: u32,
     /// Generator options as JSON (keys of TrainingOptions; the seed comes from --seed), e.g.
-    /// '{"size_mm": [1, 3], "pattern_share": 0.5}'.
+    /// '{"size_mm": [1, 3], "pattern_share": 0.5, "wall_share": 0}' (the shares of patterns,
+    /// textured slabs and walls add up to at most 1; shells take the rest).
     #[arg(long, value_name = "JSON")]
     options: Option<String>,
     /// Materials file (reference JSON shape); default: thesis Table 3.1.
@@ -172,10 +180,6 @@ fn make_item(args: &Args, options: &TrainingOptions, materials: &Materials, inde
     let mean_stderr = appearance.stderr.iter().flatten().map(|&e| e as f64).sum::<f64>() / (3 * k.max(1)) as f64;
     let mean_rgb: [f64; 3] =
         std::array::from_fn(|c| appearance.mean.iter().map(|m| m[c] as f64).sum::<f64>() / k.max(1) as f64);
-    let colour = match &tv.item.colour {
-        training::Colour::Shell { .. } => "shell".to_string(),
-        training::Colour::Pattern(p) => format!("pattern:{}", p.kind),
-    };
     Ok(json!({
         "id": tv.id,
         "index": index,
@@ -187,7 +191,7 @@ fn make_item(args: &Args, options: &TrainingOptions, materials: &Materials, inde
         "stderr": file("stderr"),
         "shape_zyx": tv.volume.shape,
         "form": tv.item.form.name(),
-        "colour": colour,
+        "colour": tv.item.colour.label(),
         "counts": printvol::generate::label_counts(&tv.volume),
         "surface_voxels": found.len(),
         "samples": k,

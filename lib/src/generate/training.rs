@@ -1,25 +1,43 @@
 //! Random training volumes for the appearance network (RPNN), in the spirit of the reference
-//! dataset "3D + thin, generated" (346 volumes, 5 materials; rpnn-reference.md §5, §7).
+//! dataset "3D + thin, generated" (346 volumes, 5 materials; rpnn-reference.md §5, §7), widened to
+//! cover what prints contain (issue 11 item 1).
 //!
 //! Volume `index` of a seed is drawn from its own keyed random stream, so it does not depend on how
-//! many volumes are drawn, nor in which order. Two kinds:
+//! many volumes are drawn, nor in which order. Four kinds, each a variant of [`Colour`] (with its
+//! [`Form`]) in the volume's sidecar, so that it records what was drawn:
 //!
-//! - **shells** (share 1 − `pattern_share`): a sphere, box, cylinder, thin slab or torus of
-//!   1–5 mm (each drawn dimension), rotated at random or axis-aligned, with a white core and a thin
-//!   colour shell (depth measured with the form's exact signed distance, in mm). The shell's colour
-//!   is a smooth random CMYK coverage field over position (a light base tint, low-frequency waves
-//!   and spots, saturated spots in some volumes), halftoned to C, M, Y, K, W by the vector error
+//! - **shells** (what the other shares leave: 35 % by default): a sphere, box, cylinder, thin slab
+//!   or torus of 1–5 mm (each drawn dimension), rotated at random or axis-aligned, with a white core
+//!   and a halftoned colour shell of 0.1–1 mm (at most 0.4 of the form's inner radius; depth
+//!   measured with the form's exact signed distance). The shell's colour is either a smooth random
+//!   CMYK field over position (a light base tint, low-frequency waves and spots, saturated spots in
+//!   some volumes) or, in `image_share` of the shells, a random colour image (a mosaic of random
+//!   tints in Voronoi cells, or a sum of waves at 0.2–5 cycles/mm) mapped onto the surface by
+//!   projection along a random axis. The coverage is halftoned to C, M, Y, K, W by the vector error
 //!   diffusion of `make-volumes`, depth layer by depth layer;
-//! - **patterns** (share `pattern_share`): an axis-aligned box whose 2D pattern of the five
+//! - **textured slabs** (`textured_slab_share`, 30 %): an axis-aligned slab 0.3–3 mm thin across
+//!   any of the three array axes, sides 1–5 mm, whose face carries a 2D [`Design`]: a sharp edge
+//!   (half-plane at a random orientation), a checker or stripes of random orientation and period
+//!   (0.1–2 mm), colour patches (rectangles and discs), a linear or radial gradient, text-like
+//!   strokes and glyphs 1–3 voxels wide, a random colour image, or a flat tint. Each point of the
+//!   face gets a material (hard edges are not halftoned) or a CMYK coverage (halftoned), through a
+//!   top layer 0.05 mm deep to the full thickness, over a backing (white mostly);
+//! - **thin walls** (`wall_share`, 15 %): a wall 0.2–2 mm thick, coloured through its whole
+//!   thickness (mostly halftoned tints, images and gradients), backed, touching, by a block of
+//!   black, white or a full ink, so that light through the wall meets the backing; in
+//!   1 − `wall_backing_share` of the walls free-standing, seen from both sides;
+//! - **patterns** (`pattern_share`, 20 %): an axis-aligned box whose 2D pattern of the five
 //!   materials (random stripes, checkers or Voronoi blobs) runs through the whole depth along one
 //!   axis, like the thesis's slabs.
 //!
 //! Every volume is cropped to its form and given an air border of `border` voxels, at the
-//! printer's voxel size. **The five test volumes never come out**: a draw whose array shape equals
-//! one of theirs is redrawn (the next `attempt`), so no training volume can equal a test volume
-//! (a pattern that happens to show a single material is redrawn too).
-//! Only +, −, ×, ÷ and √ are used, which are correctly rounded everywhere, so a seed gives the same
-//! volumes on every platform.
+//! printer's voxel size; a draw of more than `max_voxels` voxels (a large rotated form) is drawn
+//! again from the same stream. **The five test volumes never come out**: a draw whose array shape
+//! equals one of theirs ([`test_shapes`]) is redrawn (the next `attempt`), so no training volume
+//! can equal a test volume. A draw that shows a single material (a textured slab: on its textured
+//! face) is redrawn too. Only +, −, ×, ÷ and √ are used (waves are the piecewise-polynomial
+//! `wave`, no `sin`), which are correctly rounded everywhere, so a seed gives the same volumes on
+//! every platform.
 
 use super::halftone::{depth_layers, error_diffuse};
 use super::{Generator, check_length};
@@ -39,6 +57,42 @@ const STREAM: u64 = 0x7452_4149_4e49_4e47;
 /// Redraws allowed before giving up on a volume whose shape keeps matching a test volume's.
 const MAX_ATTEMPTS: u32 = 64;
 
+/// Draws of one attempt allowed before giving up on a volume that keeps exceeding `max_voxels`.
+const MAX_SIZE_DRAWS: u32 = 100;
+
+/// Share of textured slabs whose design runs through the whole thickness (no backing shows).
+const FULL_LAYER_SHARE: f64 = 0.2;
+
+/// Share of textured slabs with a white backing (the others: C, M, Y or K).
+const WHITE_BACKING_SHARE: f64 = 0.7;
+
+/// Share of the inks of hard-edged designs that are materials (the others are halftoned tints).
+const MATERIAL_INK_SHARE: f64 = 0.6;
+
+/// Relative frequencies of a textured face's designs.
+const FACE_DESIGNS: [(&str, f64); 8] = [
+    ("edge", 1.0),
+    ("checker", 1.0),
+    ("stripes", 1.0),
+    ("patches", 1.0),
+    ("gradient", 1.0),
+    ("strokes", 1.0),
+    ("image", 1.0),
+    ("tint", 0.5),
+];
+
+/// Relative frequencies of a thin wall's designs: mostly halftoned, so that its translucency varies.
+const WALL_DESIGNS: [(&str, f64); 8] = [
+    ("tint", 3.0),
+    ("image", 3.0),
+    ("gradient", 1.5),
+    ("edge", 0.5),
+    ("checker", 0.5),
+    ("stripes", 0.5),
+    ("patches", 0.5),
+    ("strokes", 0.5),
+];
+
 /// Options of the training-set generator; serialised into each volume's sidecar `generator` field.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -48,21 +102,46 @@ pub struct TrainingOptions {
     /// Air voxels on every side of the form's tight bounding box (at least 1).
     pub border: usize,
     /// Range of a form's dimensions in mm (sphere and torus diameter, box sides, cylinder
-    /// diameter and height, a slab's two long sides, a pattern box's sides).
+    /// diameter and height, the two long sides of a slab or wall, a pattern box's sides).
     pub size_mm: [f64; 2],
-    /// Range of a slab's thickness in mm.
+    /// Range of a shell slab's thickness in mm.
     pub thin_mm: [f64; 2],
     /// Range of the colour shell's thickness in mm (at most 0.4 of the form's inner radius); voxels
     /// with a face on the air are always in the shell.
     pub shell_mm: [f64; 2],
     /// Range of a pattern's stripe width, checker cell or blob size in mm.
     pub cell_mm: [f64; 2],
-    /// Share of full-depth pattern volumes; the rest are shells.
+    /// Range of a textured slab's thickness in mm.
+    pub slab_mm: [f64; 2],
+    /// Range of the depth of a textured slab's top layer in mm, capped at the slab's thickness
+    /// (thin layers more often); in a fifth of the slabs the design runs through it all.
+    pub layer_mm: [f64; 2],
+    /// Range of the period of a textured face's checkers and stripes in mm (at most the face's
+    /// shorter side).
+    pub period_mm: [f64; 2],
+    /// Range of a thin wall's thickness in mm.
+    pub wall_mm: [f64; 2],
+    /// Range of the thickness of the block behind a thin wall in mm.
+    pub backing_mm: [f64; 2],
+    /// Range of the spatial frequencies of a random colour image in cycles per mm (its waves; a
+    /// mosaic's cells are one period wide).
+    pub image_frequency: [f64; 2],
+    /// Share of full-depth pattern volumes.
     pub pattern_share: f64,
+    /// Share of textured slabs.
+    pub textured_slab_share: f64,
+    /// Share of thin walls; the share the three leave is that of the shells.
+    pub wall_share: f64,
+    /// Share of thin walls with a backing block (the others are free-standing).
+    pub wall_backing_share: f64,
+    /// Share of shell volumes coloured with a random colour image (the others: a smooth field).
+    pub image_share: f64,
     /// Share of shell volumes rotated at random (the others are axis-aligned).
     pub rotated_share: f64,
-    /// Share of shell volumes with saturated colour spots (the others are light tints).
+    /// Share of shell volumes with saturated colour (the others are light tints).
     pub saturated_share: f64,
+    /// Most voxels of a volume's array, border included; larger draws are drawn again.
+    pub max_voxels: usize,
 }
 
 impl Default for TrainingOptions {
@@ -72,11 +151,22 @@ impl Default for TrainingOptions {
             border: 2,
             size_mm: [1.0, 5.0],
             thin_mm: [0.3, 1.0],
-            shell_mm: [0.1, 0.3],
+            shell_mm: [0.1, 1.0],
             cell_mm: [0.15, 1.5],
-            pattern_share: 0.25,
+            slab_mm: [0.3, 3.0],
+            layer_mm: [0.05, 3.0],
+            period_mm: [0.1, 2.0],
+            wall_mm: [0.2, 2.0],
+            backing_mm: [0.3, 2.0],
+            image_frequency: [0.2, 5.0],
+            pattern_share: 0.2,
+            textured_slab_share: 0.3,
+            wall_share: 0.15,
+            wall_backing_share: 0.75,
+            image_share: 0.5,
             rotated_share: 0.5,
             saturated_share: 0.3,
+            max_voxels: 2_500_000,
         }
     }
 }
@@ -91,12 +181,23 @@ impl TrainingOptions {
             ("thin_mm", self.thin_mm),
             ("shell_mm", self.shell_mm),
             ("cell_mm", self.cell_mm),
+            ("slab_mm", self.slab_mm),
+            ("layer_mm", self.layer_mm),
+            ("period_mm", self.period_mm),
+            ("wall_mm", self.wall_mm),
+            ("backing_mm", self.backing_mm),
         ] {
             check_length(&format!("training {what}[0]"), lo)?;
             check_length(&format!("training {what}[1]"), hi)?;
             if lo > hi {
                 return Err(Error::invalid(format!("training {what} is [{lo}, {hi}]: the low end exceeds the high")));
             }
+        }
+        let [lo, hi] = self.image_frequency;
+        if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi) {
+            return Err(Error::invalid(format!(
+                "training image_frequency is [{lo}, {hi}]: give two positive frequencies (cycles/mm), low first"
+            )));
         }
         if self.size_mm[1] > 20.0 {
             return Err(Error::invalid(format!(
@@ -106,6 +207,10 @@ impl TrainingOptions {
         }
         for (what, share) in [
             ("pattern_share", self.pattern_share),
+            ("textured_slab_share", self.textured_slab_share),
+            ("wall_share", self.wall_share),
+            ("wall_backing_share", self.wall_backing_share),
+            ("image_share", self.image_share),
             ("rotated_share", self.rotated_share),
             ("saturated_share", self.saturated_share),
         ] {
@@ -113,12 +218,21 @@ impl TrainingOptions {
                 return Err(Error::invalid(format!("training {what} must lie in [0, 1], got {share}")));
             }
         }
+        let kinds = self.pattern_share + self.textured_slab_share + self.wall_share;
+        if kinds > 1.0 {
+            return Err(Error::invalid(format!(
+                "training pattern_share + textured_slab_share + wall_share is {kinds}: at most 1 (shells take the rest)"
+            )));
+        }
+        if self.max_voxels == 0 {
+            return Err(Error::invalid("training max_voxels must be at least 1"));
+        }
         Ok(())
     }
 }
 
 /// A form in its own frame, coordinates (z, y, x) in mm about its centre; local axis 0 is the
-/// axis of a cylinder or torus and the thin axis of a slab.
+/// axis of a cylinder or torus and the thin axis of a slab or wall.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "form", rename_all = "lowercase")]
 pub enum Form {
@@ -141,6 +255,14 @@ pub enum Form {
         major_mm: f64,
         minor_mm: f64,
     },
+    /// A wall `wall_mm` thick across local axis 0, on its low side, and behind it, touching, a
+    /// backing block `backing_mm` thick (0: none, a free-standing wall), both of sides `sides_mm`
+    /// along local axes 1 and 2: one box, `wall_mm + backing_mm` thick.
+    Wall {
+        wall_mm: f64,
+        backing_mm: f64,
+        sides_mm: [f64; 2],
+    },
 }
 
 impl Form {
@@ -151,6 +273,7 @@ impl Form {
             Form::Cylinder { .. } => "cylinder",
             Form::Slab { .. } => "slab",
             Form::Torus { .. } => "torus",
+            Form::Wall { .. } => "wall",
         }
     }
 
@@ -158,8 +281,9 @@ impl Form {
     pub fn sdf(&self, p: [f64; 3]) -> f64 {
         match *self {
             Form::Sphere { diameter_mm } => norm(p) - diameter_mm / 2.0,
-            Form::Box { sides_mm } | Form::Slab { sides_mm } => {
-                let q: [f64; 3] = std::array::from_fn(|a| p[a].abs() - sides_mm[a] / 2.0);
+            Form::Box { .. } | Form::Slab { .. } | Form::Wall { .. } => {
+                let h = self.half_extent();
+                let q: [f64; 3] = std::array::from_fn(|a| p[a].abs() - h[a]);
                 norm(q.map(|c| c.max(0.0))) + q[0].max(q[1]).max(q[2]).min(0.0)
             }
             Form::Cylinder { diameter_mm, height_mm } => {
@@ -180,6 +304,9 @@ impl Form {
             Form::Box { sides_mm } | Form::Slab { sides_mm } => sides_mm.map(|s| s / 2.0),
             Form::Cylinder { diameter_mm, height_mm } => [height_mm / 2.0, diameter_mm / 2.0, diameter_mm / 2.0],
             Form::Torus { major_mm, minor_mm } => [minor_mm, major_mm + minor_mm, major_mm + minor_mm],
+            Form::Wall { wall_mm, backing_mm, sides_mm } => {
+                [(wall_mm + backing_mm) / 2.0, sides_mm[0] / 2.0, sides_mm[1] / 2.0]
+            }
         }
     }
 
@@ -211,6 +338,24 @@ pub struct Pattern {
     pub seed: u64,
 }
 
+/// A textured slab's colour: its local low face (local axis 0) carries `design` through a top
+/// layer `depth_mm` deep (at least the outermost voxel layer) over the `backing` material; no
+/// backing when the design runs through the whole thickness.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Face {
+    pub depth_mm: f64,
+    pub backing: Option<u8>,
+    pub design: Design,
+}
+
+/// A thin wall's colour ([`Form::Wall`]): `design` through the wall's whole thickness, and the
+/// block behind it of the `backing` material (none for a free-standing wall).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Wall {
+    pub backing: Option<u8>,
+    pub design: Design,
+}
+
 /// How the volume is coloured.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "colour", rename_all = "lowercase")]
@@ -220,18 +365,157 @@ pub enum Colour {
     Shell {
         shell_mm: f64,
         saturated: bool,
-        texture: Texture,
+        texture: ShellTexture,
     },
     Pattern(Pattern),
+    /// A textured slab ([`Form::Slab`], axis-aligned).
+    Face(Face),
+    /// A thin wall, with or without a backing block ([`Form::Wall`], axis-aligned).
+    Wall(Wall),
+}
+
+impl Colour {
+    /// A short name of the kind and its design, for logs and manifests: "shell", "shell:mosaic",
+    /// "pattern:stripes", "face:edge", "wall:tint", …
+    pub fn label(&self) -> String {
+        match self {
+            Colour::Shell { texture: ShellTexture::Smooth(_), .. } => "shell".to_string(),
+            Colour::Shell { texture: ShellTexture::Image { image, .. }, .. } => format!("shell:{}", image.name()),
+            Colour::Pattern(p) => format!("pattern:{}", p.kind),
+            Colour::Face(f) => format!("face:{}", f.design.name()),
+            Colour::Wall(w) => format!("wall:{}", w.design.name()),
+        }
+    }
+}
+
+/// What a point of a design shows: a material as it is, or a CMYK coverage to halftone.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Ink {
+    Material(u8),
+    Coverage([f64; 4]),
+}
+
+/// A 2D design over a face, coordinates (u, v) in mm about the face's centre (the form's local
+/// axes 1 and 2). Directions are unit vectors; the first of two inks lies on the low side.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "design", rename_all = "lowercase")]
+pub enum Design {
+    /// A sharp edge: `inks[0]` where normal · (u, v) < offset_mm, `inks[1]` beyond.
+    Edge {
+        normal: [f64; 2],
+        offset_mm: f64,
+        inks: [Ink; 2],
+    },
+    /// Square cells of half the period along `direction` and across it, shifted by `offset_mm`.
+    Checker {
+        direction: [f64; 2],
+        period_mm: f64,
+        offset_mm: [f64; 2],
+        inks: [Ink; 2],
+    },
+    /// Stripes across `direction`: `inks[0]` over the fraction `duty` of each period.
+    Stripes {
+        direction: [f64; 2],
+        period_mm: f64,
+        offset_mm: f64,
+        duty: f64,
+        inks: [Ink; 2],
+    },
+    /// Rectangles and discs over a background; later patches lie on top.
+    Patches {
+        background: Ink,
+        patches: Vec<Patch>,
+    },
+    /// Coverage from `from` to `to`: linear across `length_mm` along `direction`, centred on
+    /// `centre_mm`, or radial out to `length_mm` from it.
+    Gradient {
+        radial: bool,
+        centre_mm: [f64; 2],
+        direction: [f64; 2],
+        length_mm: f64,
+        from: [f64; 4],
+        to: [f64; 4],
+    },
+    /// Text-like detail: rows of small glyphs made of strokes, and a few free strokes, in `ink`.
+    Strokes {
+        background: Ink,
+        ink: Ink,
+        strokes: Vec<Stroke>,
+    },
+    Image(Image),
+    /// One coverage everywhere.
+    Tint {
+        coverage: [f64; 4],
+    },
+}
+
+/// A rectangle of half sides `half_mm` (along `direction` and across it) or an ellipse of those
+/// half axes (`disc`), centred on `centre_mm`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Patch {
+    pub disc: bool,
+    pub centre_mm: [f64; 2],
+    pub half_mm: [f64; 2],
+    pub direction: [f64; 2],
+    pub ink: Ink,
+}
+
+/// A straight stroke with square ends: the rectangle `width_mm` wide around the segment, its ends
+/// extended by half the width (a zero-length stroke is a square dot).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Stroke {
+    pub from_mm: [f64; 2],
+    pub to_mm: [f64; 2],
+    pub width_mm: f64,
+}
+
+/// A random colour image over the plane (u, v in mm), CMYK coverage in the simplex.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "image", rename_all = "lowercase")]
+pub enum Image {
+    /// Random tints in the Voronoi cells of a jittered grid of `cell_mm` over [−half_mm, half_mm]²
+    /// (a fraction `saturated_share` of them saturated, some white), drawn from `seed`.
+    Mosaic { cell_mm: f64, half_mm: f64, saturated_share: f64, seed: u64 },
+    /// A base tint plus waves at several frequencies, clipped to the simplex.
+    Waves { base: [f64; 4], waves: Vec<ImageWave> },
+}
+
+/// One component of [`Image::Waves`]: `amplitude` · (2 wave(frequency · direction · (u, v) +
+/// phase) − 1) added to ink `ink`'s coverage, `wave` being the smooth periodic profile of
+/// `generate`'s helpers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ImageWave {
+    pub ink: usize,
+    pub direction: [f64; 2],
+    /// Cycles per mm.
+    pub frequency: f64,
+    pub phase: f64,
+    pub amplitude: f64,
+}
+
+/// A shell's colour field over position (mm, array axes, about the form's centre).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "texture", rename_all = "lowercase")]
+pub enum ShellTexture {
+    Smooth(SmoothTexture),
+    /// A colour image projected along `axis` (planar mapping): point p shows image(p · u, p · v),
+    /// (u, v, axis) orthonormal.
+    Image {
+        axis: [f64; 3],
+        u: [f64; 3],
+        v: [f64; 3],
+        image: Image,
+    },
 }
 
 /// What was drawn for one training volume: enough to make it again, and to check it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Item {
-    /// 0 unless earlier draws had a test volume's shape and were redrawn.
+    /// 0 unless earlier draws had a test volume's shape (or a single material) and were redrawn.
     pub attempt: u32,
     pub form: Form,
-    /// Whether the form was rotated at random (else its axes are array axes).
+    /// Whether the form was rotated at random (else its axes are array axes, possibly reversed).
     pub rotated: bool,
     /// Maps local (z, y, x) to array (z, y, x): p_array = rotation · p_local.
     pub rotation: [[f64; 3]; 3],
@@ -243,9 +527,14 @@ pub struct Item {
 impl Item {
     /// The form's signed distance in mm at the centre of voxel (z, y, x).
     pub fn sdf_at_voxel(&self, at: [usize; 3]) -> f64 {
+        self.form.sdf(self.local_at_voxel(at))
+    }
+
+    /// The centre of voxel (z, y, x) in the form's frame, mm.
+    pub fn local_at_voxel(&self, at: [usize; 3]) -> [f64; 3] {
         let v = voxel_zyx();
         let p: [f64; 3] = std::array::from_fn(|a| (at[a] as f64 + 0.5) * v[a] - self.centre_mm[a]);
-        self.form.sdf(to_local(&self.rotation, p))
+        to_local(&self.rotation, p)
     }
 }
 
@@ -287,11 +576,9 @@ fn build_avoiding(options: &TrainingOptions, index: u64, excluded: &[[usize; 3]]
     options.check()?;
     for attempt in 0..MAX_ATTEMPTS {
         let mut rng = Pcg32::keyed(options.seed, [STREAM, index, u64::from(attempt)]);
-        let (item, volume) = draw(options, &mut rng, attempt)?;
-        // A pattern that shows a single material is no pattern: drawn again as well.
-        let materials = volume.labels_present().iter().filter(|&&p| p).count() - 1;
-        let flat = matches!(item.colour, Colour::Pattern(_)) && materials < 2;
-        if !excluded.contains(&volume.shape) && !flat {
+        let (item, volume, shown) = draw(options, &mut rng, attempt)?;
+        // A draw that shows a single material teaches nothing of edges or mixtures: drawn again.
+        if !excluded.contains(&volume.shape) && shown >= 2 {
             return Ok(TrainingVolume { index, id: id(index), item, volume });
         }
     }
@@ -306,14 +593,54 @@ fn voxel_zyx() -> [f64; 3] {
     [vz, vy, vx]
 }
 
-fn draw(o: &TrainingOptions, rng: &mut Pcg32, attempt: u32) -> Result<(Item, Volume)> {
-    let size = |rng: &mut Pcg32| rng.range(o.size_mm[0], o.size_mm[1]);
-    if rng.uniform() < o.pattern_share {
-        let form = Form::Box { sides_mm: [0; 3].map(|_| size(rng)) };
+/// A drawn form, its placement and its colour, before voxelising.
+struct Plan {
+    form: Form,
+    rotated: bool,
+    rotation: [[f64; 3]; 3],
+    colour: Colour,
+}
+
+/// Draws a volume of at most `max_voxels` voxels and voxelises it; also returns how many materials
+/// it shows (on a textured slab's face: its outermost voxel layer).
+fn draw(o: &TrainingOptions, rng: &mut Pcg32, attempt: u32) -> Result<(Item, Volume, usize)> {
+    for _ in 0..MAX_SIZE_DRAWS {
+        let plan = draw_plan(o, rng);
+        if array_voxels_bound(o, &plan) <= o.max_voxels {
+            return Ok(voxelise(o, plan, attempt));
+        }
+    }
+    Err(Error::invalid(format!(
+        "training: {MAX_SIZE_DRAWS} draws all exceeded max_voxels = {}; lower size_mm or raise max_voxels",
+        o.max_voxels
+    )))
+}
+
+/// At least the voxels of the array [`voxelise`] makes of `plan`.
+fn array_voxels_bound(o: &TrainingOptions, plan: &Plan) -> usize {
+    let v = voxel_zyx();
+    let e = bounding_half_extent(&plan.rotation, plan.form.half_extent());
+    (0..3).map(|a| (2.0 * e[a] / v[a]).ceil() as usize + 1 + 2 * o.border).product()
+}
+
+fn draw_plan(o: &TrainingOptions, rng: &mut Pcg32) -> Plan {
+    let kind = rng.uniform();
+    if kind < o.pattern_share {
+        let form = Form::Box { sides_mm: [0; 3].map(|_| rng.range(o.size_mm[0], o.size_mm[1])) };
         let axis = (rng.next_u32() % 3) as usize;
         let pattern = draw_pattern(o, rng, axis, form.half_extent().map(|h| 2.0 * h));
-        return Ok(voxelise(o, form, false, IDENTITY, 0.0, Colour::Pattern(pattern), attempt));
+        Plan { form, rotated: false, rotation: IDENTITY, colour: Colour::Pattern(pattern) }
+    } else if kind < o.pattern_share + o.textured_slab_share {
+        draw_textured_slab(o, rng)
+    } else if kind < o.pattern_share + o.textured_slab_share + o.wall_share {
+        draw_wall(o, rng)
+    } else {
+        draw_shell(o, rng)
     }
+}
+
+fn draw_shell(o: &TrainingOptions, rng: &mut Pcg32) -> Plan {
+    let size = |rng: &mut Pcg32| rng.range(o.size_mm[0], o.size_mm[1]);
     let form = match rng.next_u32() % 5 {
         0 => Form::Sphere { diameter_mm: size(rng) },
         1 => Form::Box { sides_mm: [0; 3].map(|_| size(rng)) },
@@ -332,8 +659,496 @@ fn draw(o: &TrainingOptions, rng: &mut Pcg32, attempt: u32) -> Result<(Item, Vol
     let shell_mm = rng.range(o.shell_mm[0], o.shell_mm[1]).min(most);
     let saturated = rng.uniform() < o.saturated_share;
     let e = bounding_half_extent(&rotation, form.half_extent());
-    let texture = Texture::new(rng, e, saturated);
-    Ok(voxelise(o, form, rotated, rotation, shell_mm, Colour::Shell { shell_mm, saturated, texture }, attempt))
+    let texture = if rng.uniform() < o.image_share {
+        draw_projected_image(o, rng, e, saturated)
+    } else {
+        ShellTexture::Smooth(SmoothTexture::new(rng, e, saturated))
+    };
+    Plan { form, rotated, rotation, colour: Colour::Shell { shell_mm, saturated, texture } }
+}
+
+/// An axis-aligned slab with a design on its local low face, which lies on either side of any
+/// array axis.
+fn draw_textured_slab(o: &TrainingOptions, rng: &mut Pcg32) -> Plan {
+    let thickness = rng.range(o.slab_mm[0], o.slab_mm[1]);
+    let sides_mm = [thickness, rng.range(o.size_mm[0], o.size_mm[1]), rng.range(o.size_mm[0], o.size_mm[1])];
+    let axis = (rng.next_u32() % 3) as usize;
+    let rotation = axis_permutation_reversed(axis, rng.uniform() < 0.5);
+    let full = rng.uniform() < FULL_LAYER_SHARE;
+    let depth_mm = if full {
+        thickness
+    } else {
+        // Thin layers more often: they are where the backing shows through.
+        let top = o.layer_mm[1].min(thickness);
+        let low = o.layer_mm[0].min(top);
+        let u = rng.uniform();
+        low + (top - low) * u * u
+    };
+    let backing = (!full)
+        .then(|| if rng.uniform() < WHITE_BACKING_SHARE { WHITE } else { PRINTING[(rng.next_u32() % 4) as usize] });
+    let kind = pick(rng, &FACE_DESIGNS);
+    let design = draw_design(o, rng, kind, [sides_mm[1] / 2.0, sides_mm[2] / 2.0], coarse_voxel_across(axis));
+    Plan {
+        form: Form::Slab { sides_mm },
+        rotated: false,
+        rotation,
+        colour: Colour::Face(Face { depth_mm, backing, design }),
+    }
+}
+
+/// A thin axis-aligned wall, on either side of a backing block or alone.
+fn draw_wall(o: &TrainingOptions, rng: &mut Pcg32) -> Plan {
+    let wall_mm = rng.range(o.wall_mm[0], o.wall_mm[1]);
+    let backed = rng.uniform() < o.wall_backing_share;
+    let backing_mm = if backed { rng.range(o.backing_mm[0], o.backing_mm[1]) } else { 0.0 };
+    let sides_mm = [rng.range(o.size_mm[0], o.size_mm[1]), rng.range(o.size_mm[0], o.size_mm[1])];
+    let axis = (rng.next_u32() % 3) as usize;
+    let rotation = axis_permutation_reversed(axis, rng.uniform() < 0.5);
+    // Black, white or a full ink, a third each.
+    let backing = backed
+        .then(|| [BLACK, BLACK, BLACK, WHITE, WHITE, WHITE, CYAN, MAGENTA, YELLOW][(rng.next_u32() % 9) as usize]);
+    let kind = pick(rng, &WALL_DESIGNS);
+    let design = draw_design(o, rng, kind, sides_mm.map(|s| s / 2.0), coarse_voxel_across(axis));
+    Plan {
+        form: Form::Wall { wall_mm, backing_mm, sides_mm },
+        rotated: false,
+        rotation,
+        colour: Colour::Wall(Wall { backing, design }),
+    }
+}
+
+/// The larger voxel side in the plane across array `axis`, mm: a stroke this wide covers a voxel
+/// centre across it in every direction.
+fn coarse_voxel_across(axis: usize) -> f64 {
+    let v = voxel_zyx();
+    in_plane(axis).map(|a| v[a]).into_iter().fold(0.0, f64::max)
+}
+
+/// One name of `table`, with the probabilities of its weights.
+fn pick<'a>(rng: &mut Pcg32, table: &[(&'a str, f64)]) -> &'a str {
+    let total: f64 = table.iter().map(|t| t.1).sum();
+    let mut u = rng.uniform() * total;
+    for &(name, weight) in table {
+        if u < weight {
+            return name;
+        }
+        u -= weight;
+    }
+    table[table.len() - 1].0
+}
+
+/// Local axis 0 onto array axis `a` and the others cyclically, then, if `reversed`, local axes 0
+/// and 1 turned round (a half turn about local axis 2: still a proper rotation), so that a slab's
+/// local low face lies on the high side of array axis `a`.
+fn axis_permutation_reversed(a: usize, reversed: bool) -> [[f64; 3]; 3] {
+    let mut r = axis_permutation(a);
+    if reversed {
+        for row in &mut r {
+            row[0] = -row[0];
+            row[1] = -row[1];
+        }
+    }
+    r
+}
+
+/// A unit vector of the plane, by rejection from the square (no trigonometry).
+fn unit2(rng: &mut Pcg32) -> [f64; 2] {
+    loop {
+        let v = [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)];
+        let r2 = v[0] * v[0] + v[1] * v[1];
+        if r2 > 1e-4 && r2 <= 1.0 {
+            return v.map(|c| c / r2.sqrt());
+        }
+    }
+}
+
+/// A random CMYK coverage in the simplex: one main ink (strong when `saturated`, else light) and
+/// some of a second.
+fn random_tint(rng: &mut Pcg32, saturated: bool) -> [f64; 4] {
+    let main = (rng.next_u32() % 4) as usize;
+    let second = (main + 1 + (rng.next_u32() % 3) as usize) % 4;
+    let mut c = [0.0; 4];
+    c[main] = if saturated { rng.range(0.5, 1.0) } else { rng.range(0.05, 0.45) };
+    c[second] = rng.range(0.0, 1.0 - c[main]) * if saturated { 1.0 } else { 0.4 };
+    c
+}
+
+/// A material (`MATERIAL_INK_SHARE` of the time) or a tint to halftone.
+fn random_ink(rng: &mut Pcg32, saturated: bool) -> Ink {
+    if rng.uniform() < MATERIAL_INK_SHARE {
+        Ink::Material(PRINTING[(rng.next_u32() % 5) as usize])
+    } else {
+        Ink::Coverage(random_tint(rng, saturated))
+    }
+}
+
+/// A random ink other than `other`, so that both sides of an edge differ.
+fn other_ink(rng: &mut Pcg32, saturated: bool, other: Ink) -> Ink {
+    loop {
+        let ink = random_ink(rng, saturated);
+        if ink != other {
+            return ink;
+        }
+    }
+}
+
+/// A spatial frequency in `range` (cycles/mm), spread evenly over its octaves: one of four bands
+/// of equal ratio (two square roots), uniform inside it; no logarithm or exponential.
+fn random_frequency(rng: &mut Pcg32, [lo, hi]: [f64; 2]) -> f64 {
+    let ratio = (hi / lo).sqrt().sqrt();
+    let mut f = lo;
+    for _ in 0..rng.next_u32() % 4 {
+        f *= ratio;
+    }
+    (f * rng.range(1.0, ratio)).min(hi)
+}
+
+/// A design named `kind` over a face of half sides `half` (mm); `stroke_mm` is the voxel side a
+/// thin stroke must cover.
+fn draw_design(o: &TrainingOptions, rng: &mut Pcg32, kind: &str, half: [f64; 2], stroke_mm: f64) -> Design {
+    let saturated = rng.uniform() < 0.5;
+    let reach = |n: [f64; 2]| n[0].abs() * half[0] + n[1].abs() * half[1];
+    let shorter_side = 2.0 * half[0].min(half[1]);
+    let inks = |rng: &mut Pcg32| {
+        let first = random_ink(rng, saturated);
+        [first, other_ink(rng, saturated, first)]
+    };
+    let point = |rng: &mut Pcg32| [rng.range(-half[0], half[0]), rng.range(-half[1], half[1])];
+    match kind {
+        "edge" => {
+            let normal = unit2(rng);
+            // Through the face's middle, so that both sides show.
+            let offset_mm = rng.range(-0.6, 0.6) * reach(normal);
+            Design::Edge { normal, offset_mm, inks: inks(rng) }
+        }
+        "checker" | "stripes" => {
+            let direction = unit2(rng);
+            let period_mm = rng.range(o.period_mm[0], o.period_mm[1]).min(shorter_side);
+            let shift = |rng: &mut Pcg32| rng.range(0.0, period_mm);
+            if kind == "checker" {
+                Design::Checker { direction, period_mm, offset_mm: [shift(rng), shift(rng)], inks: inks(rng) }
+            } else {
+                let offset_mm = shift(rng);
+                Design::Stripes { direction, period_mm, offset_mm, duty: rng.range(0.2, 0.8), inks: inks(rng) }
+            }
+        }
+        "patches" => {
+            let background = random_ink(rng, saturated);
+            let count = 1 + rng.next_u32() % 10;
+            let patches = (0..count)
+                .map(|_| {
+                    let disc = rng.uniform() < 0.4;
+                    let a = rng.range(0.05, 1.0);
+                    let half_mm = if disc { [a, a] } else { [a, rng.range(0.05, 1.0)] };
+                    Patch {
+                        disc,
+                        centre_mm: point(rng),
+                        half_mm,
+                        direction: unit2(rng),
+                        ink: other_ink(rng, saturated, background),
+                    }
+                })
+                .collect();
+            Design::Patches { background, patches }
+        }
+        "gradient" => {
+            let radial = rng.uniform() < 0.4;
+            let centre_mm = point(rng);
+            let direction = unit2(rng);
+            let length_mm = rng.range(0.3, 2.0 * half[0].max(half[1]));
+            let from = if rng.uniform() < 0.3 { [0.0; 4] } else { random_tint(rng, saturated) };
+            Design::Gradient { radial, centre_mm, direction, length_mm, from, to: random_tint(rng, saturated) }
+        }
+        "strokes" => draw_strokes(rng, half, stroke_mm, saturated),
+        "image" => Design::Image(draw_image(o, rng, half[0].max(half[1]), saturated)),
+        _ => Design::Tint { coverage: random_tint(rng, saturated) },
+    }
+}
+
+/// Rows of glyphs (2–4 strokes between the nodes of a 3 × 4 grid, or a dot) along a random
+/// direction, and a few free strokes, 1–3 `stroke_mm` wide.
+fn draw_strokes(rng: &mut Pcg32, half: [f64; 2], stroke_mm: f64, saturated: bool) -> Design {
+    let background = random_ink(rng, saturated);
+    let ink = other_ink(rng, saturated, background);
+    let width_mm = rng.range(1.0, 3.0) * stroke_mm;
+    let height = width_mm * rng.range(4.0, 8.0);
+    let glyph = 0.7 * height;
+    let d = unit2(rng);
+    let e = [-d[1], d[0]];
+    let reach = |n: [f64; 2]| n[0].abs() * half[0] + n[1].abs() * half[1];
+    let rows = ((2.0 * reach(e) / (1.5 * height)) as usize).clamp(1, 6);
+    let line = 2.0 * reach(d) * rng.range(0.5, 1.0);
+    let per_row = ((line / (1.3 * glyph)) as usize).clamp(1, 30);
+    let at = |s: f64, t: f64| [s * d[0] + t * e[0], s * d[1] + t * e[1]];
+    let mut strokes = Vec::new();
+    for row in 0..rows {
+        let t0 = (row as f64 - (rows - 1) as f64 / 2.0) * 1.5 * height - height / 2.0;
+        for g in 0..per_row {
+            // Some glyphs left out: the spaces between words.
+            if rng.uniform() < 0.15 {
+                continue;
+            }
+            let s0 = -line / 2.0 + g as f64 * 1.3 * glyph;
+            let node = |rng: &mut Pcg32| {
+                let (i, j) = (rng.next_u32() % 3, rng.next_u32() % 4);
+                at(s0 + f64::from(i) * glyph / 2.0, t0 + f64::from(j) * height / 3.0)
+            };
+            for _ in 0..2 + rng.next_u32() % 3 {
+                let from_mm = node(rng);
+                let to_mm = if rng.uniform() < 0.1 { from_mm } else { node(rng) };
+                strokes.push(Stroke { from_mm, to_mm, width_mm });
+            }
+        }
+    }
+    for _ in 0..rng.next_u32() % 5 {
+        let from_mm = [rng.range(-half[0], half[0]), rng.range(-half[1], half[1])];
+        let (dir, length) = (unit2(rng), rng.range(0.3, 2.0));
+        let to_mm = [from_mm[0] + length * dir[0], from_mm[1] + length * dir[1]];
+        strokes.push(Stroke { from_mm, to_mm, width_mm });
+    }
+    Design::Strokes { background, ink, strokes }
+}
+
+/// A random colour image over [−half_mm, half_mm]²: a mosaic or waves, half the time each.
+fn draw_image(o: &TrainingOptions, rng: &mut Pcg32, half_mm: f64, saturated: bool) -> Image {
+    if rng.uniform() < 0.5 {
+        let cell_mm = (1.0 / random_frequency(rng, o.image_frequency)).min(half_mm);
+        let saturated_share = if saturated { 0.6 } else { 0.1 };
+        Image::Mosaic {
+            cell_mm,
+            half_mm,
+            saturated_share,
+            seed: u64::from(rng.next_u32()) << 32 | u64::from(rng.next_u32()),
+        }
+    } else {
+        let base = [0; 4].map(|_| if saturated { rng.range(0.0, 0.35) } else { 0.1 * rng.uniform() * rng.uniform() });
+        let count = 3 + rng.next_u32() % 6;
+        let waves = (0..count)
+            .map(|_| {
+                let ink = (rng.next_u32() % 4) as usize;
+                let strength = if saturated { rng.range(0.2, 0.7) } else { rng.range(0.03, 0.2) };
+                ImageWave {
+                    ink,
+                    direction: unit2(rng),
+                    frequency: random_frequency(rng, o.image_frequency),
+                    phase: rng.uniform(),
+                    // Black darkens most: half the amplitude.
+                    amplitude: if ink == 3 { strength / 2.0 } else { strength },
+                }
+            })
+            .collect();
+        Image::Waves { base, waves }
+    }
+}
+
+/// A shell texture: an image projected along a random axis onto a shell of array half extents `e`.
+fn draw_projected_image(o: &TrainingOptions, rng: &mut Pcg32, e: [f64; 3], saturated: bool) -> ShellTexture {
+    let axis = rng.unit_vector();
+    // The array axis least along `axis`, made orthogonal to it, is the image's u direction.
+    let least = (0..3).fold(0, |best, a| if axis[a].abs() < axis[best].abs() { a } else { best });
+    let mut u = [0.0; 3];
+    u[least] = 1.0;
+    let along = dot(u, axis);
+    let u = std::array::from_fn(|a| u[a] - along * axis[a]);
+    let u = {
+        let n = norm(u);
+        u.map(|c| c / n)
+    };
+    let v = [axis[1] * u[2] - axis[2] * u[1], axis[2] * u[0] - axis[0] * u[2], axis[0] * u[1] - axis[1] * u[0]];
+    // A point of the bounding box projects within its half diagonal of the centre.
+    let image = draw_image(o, rng, norm(e), saturated);
+    ShellTexture::Image { axis, u, v, image }
+}
+
+impl Ink {
+    fn coverage(self) -> Option<[f64; 4]> {
+        match self {
+            Ink::Material(_) => None,
+            Ink::Coverage(c) => Some(c),
+        }
+    }
+}
+
+impl Design {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Design::Edge { .. } => "edge",
+            Design::Checker { .. } => "checker",
+            Design::Stripes { .. } => "stripes",
+            Design::Patches { .. } => "patches",
+            Design::Gradient { .. } => "gradient",
+            Design::Strokes { .. } => "strokes",
+            Design::Image(image) => image.name(),
+            Design::Tint { .. } => "tint",
+        }
+    }
+
+    /// The design made ready for lookups: the ink at (u, v) mm.
+    fn painter(&self) -> Box<dyn Fn([f64; 2]) -> Ink + '_> {
+        match self {
+            Design::Image(image) => {
+                let image = image.painter();
+                Box::new(move |uv| Ink::Coverage(image(uv)))
+            }
+            design => Box::new(move |uv| design.ink(uv)),
+        }
+    }
+
+    /// The ink at (u, v) mm; an image rebuilds its mosaic on every call, so lookups go through
+    /// [`Design::painter`].
+    fn ink(&self, p: [f64; 2]) -> Ink {
+        let dot2 = |a: [f64; 2], b: [f64; 2]| a[0] * b[0] + a[1] * b[1];
+        let across = |d: [f64; 2], q: [f64; 2]| d[0] * q[1] - d[1] * q[0];
+        match self {
+            Design::Edge { normal, offset_mm, inks } => inks[usize::from(dot2(*normal, p) >= *offset_mm)],
+            Design::Checker { direction, period_mm, offset_mm, inks } => {
+                let cell = period_mm / 2.0;
+                let a = ((dot2(*direction, p) + offset_mm[0]) / cell).floor() as i64;
+                let b = ((across(*direction, p) + offset_mm[1]) / cell).floor() as i64;
+                inks[(a + b).rem_euclid(2) as usize]
+            }
+            Design::Stripes { direction, period_mm, offset_mm, duty, inks } => {
+                let s = (dot2(*direction, p) + offset_mm) / period_mm;
+                inks[usize::from(s - s.floor() >= *duty)]
+            }
+            Design::Patches { background, patches } => {
+                patches.iter().rev().find(|patch| patch.contains(p)).map_or(*background, |patch| patch.ink)
+            }
+            Design::Gradient { radial, centre_mm, direction, length_mm, from, to } => {
+                let q = [p[0] - centre_mm[0], p[1] - centre_mm[1]];
+                let t = if *radial { dot2(q, q).sqrt() / length_mm } else { 0.5 + dot2(q, *direction) / length_mm };
+                let t = t.clamp(0.0, 1.0);
+                Ink::Coverage(std::array::from_fn(|i| from[i] + (to[i] - from[i]) * t))
+            }
+            Design::Strokes { background, ink, strokes } => {
+                if strokes.iter().any(|s| s.contains(p)) {
+                    *ink
+                } else {
+                    *background
+                }
+            }
+            Design::Image(image) => Ink::Coverage(image.painter()(p)),
+            Design::Tint { coverage } => Ink::Coverage(*coverage),
+        }
+    }
+}
+
+impl Patch {
+    fn contains(&self, p: [f64; 2]) -> bool {
+        let q = [p[0] - self.centre_mm[0], p[1] - self.centre_mm[1]];
+        let d = self.direction;
+        let a = (d[0] * q[0] + d[1] * q[1]) / self.half_mm[0];
+        let b = (d[0] * q[1] - d[1] * q[0]) / self.half_mm[1];
+        if self.disc { a * a + b * b <= 1.0 } else { a.abs() <= 1.0 && b.abs() <= 1.0 }
+    }
+}
+
+impl Stroke {
+    fn contains(&self, p: [f64; 2]) -> bool {
+        let dir = [self.to_mm[0] - self.from_mm[0], self.to_mm[1] - self.from_mm[1]];
+        let length = (dir[0] * dir[0] + dir[1] * dir[1]).sqrt();
+        let d = if length > 0.0 { dir.map(|c| c / length) } else { [1.0, 0.0] };
+        let q = [p[0] - self.from_mm[0], p[1] - self.from_mm[1]];
+        let (along, across) = (d[0] * q[0] + d[1] * q[1], d[0] * q[1] - d[1] * q[0]);
+        let h = self.width_mm / 2.0;
+        along >= -h && along <= length + h && across.abs() <= h
+    }
+}
+
+impl Image {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Image::Mosaic { .. } => "mosaic",
+            Image::Waves { .. } => "waves",
+        }
+    }
+
+    /// The image made ready for lookups: the coverage at (u, v) mm.
+    fn painter(&self) -> Box<dyn Fn([f64; 2]) -> [f64; 4] + '_> {
+        match *self {
+            Image::Mosaic { cell_mm, half_mm, saturated_share, seed } => {
+                let mosaic = Mosaic::new(cell_mm, half_mm, saturated_share, seed);
+                Box::new(move |uv| mosaic.coverage(uv))
+            }
+            Image::Waves { base, ref waves } => Box::new(move |uv| {
+                let mut c = base;
+                for w in waves {
+                    let s = w.frequency * (w.direction[0] * uv[0] + w.direction[1] * uv[1]) + w.phase;
+                    c[w.ink] += w.amplitude * (2.0 * wave(s) - 1.0);
+                }
+                to_simplex(c)
+            }),
+        }
+    }
+}
+
+/// A mosaic's cells: one centre per cell of an n × n grid, jittered inside its cell, with its tint.
+struct Mosaic {
+    cell_mm: f64,
+    half_mm: f64,
+    n: usize,
+    cells: Vec<([f64; 2], [f64; 4])>,
+}
+
+impl Mosaic {
+    fn new(cell_mm: f64, half_mm: f64, saturated_share: f64, seed: u64) -> Self {
+        let n = ((2.0 * half_mm / cell_mm).ceil() as usize).max(1);
+        let mut rng = Pcg32::keyed(seed, [STREAM, 2, 0]);
+        let cells = (0..n * n)
+            .map(|k| {
+                let corner = [(k / n) as f64, (k % n) as f64].map(|i| -half_mm + i * cell_mm);
+                let centre = corner.map(|c| c + rng.uniform() * cell_mm);
+                let tint = if rng.uniform() < 0.15 {
+                    [0.0; 4]
+                } else {
+                    let saturated = rng.uniform() < saturated_share;
+                    random_tint(&mut rng, saturated)
+                };
+                (centre, tint)
+            })
+            .collect();
+        Mosaic { cell_mm, half_mm, n, cells }
+    }
+
+    /// The tint of the nearest centre: with one centre per grid cell, it lies within two cells of
+    /// the point's (any farther one is more than 2 cells away, the own cell's within √2).
+    fn coverage(&self, uv: [f64; 2]) -> [f64; 4] {
+        let last = self.n - 1;
+        let cell = |c: f64| (((c + self.half_mm) / self.cell_mm).floor().max(0.0) as usize).min(last);
+        let [i0, j0] = uv.map(cell);
+        let mut best = (f64::INFINITY, [0.0; 4]);
+        for i in i0.saturating_sub(2)..=(i0 + 2).min(last) {
+            for j in j0.saturating_sub(2)..=(j0 + 2).min(last) {
+                let (centre, tint) = self.cells[i * self.n + j];
+                let d = (centre[0] - uv[0]).powi(2) + (centre[1] - uv[1]).powi(2);
+                if d < best.0 {
+                    best = (d, tint);
+                }
+            }
+        }
+        best.1
+    }
+}
+
+/// Coverage clipped to [0, 1] per ink and scaled into the simplex (sum ≤ 1).
+fn to_simplex(c: [f64; 4]) -> [f64; 4] {
+    let c = c.map(|v| v.clamp(0.0, 1.0));
+    let sum: f64 = c.iter().sum();
+    if sum > 1.0 { c.map(|v| v / sum) } else { c }
+}
+
+impl ShellTexture {
+    /// The texture made ready for lookups: the coverage at p (z, y, x) mm about the form's centre.
+    fn painter(&self) -> Box<dyn Fn([f64; 3]) -> [f64; 4] + '_> {
+        match self {
+            ShellTexture::Smooth(texture) => Box::new(move |p| texture.coverage(p)),
+            ShellTexture::Image { u, v, image, .. } => {
+                let image = image.painter();
+                let (u, v) = (*u, *v);
+                Box::new(move |p| image([dot(p, u), dot(p, v)]))
+            }
+        }
+    }
 }
 
 const IDENTITY: [[f64; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
@@ -374,18 +1189,15 @@ fn bounding_half_extent(r: &[[f64; 3]; 3], h: [f64; 3]) -> [f64; 3] {
 }
 
 /// Voxelises the form on a generous grid, crops it to its tight bounding box plus the air border,
-/// and colours it.
-fn voxelise(
-    o: &TrainingOptions,
-    form: Form,
-    rotated: bool,
-    rotation: [[f64; 3]; 3],
-    shell_mm: f64,
-    colour: Colour,
-    attempt: u32,
-) -> (Item, Volume) {
+/// and colours it; also returns how many materials it shows (a textured slab: on its face).
+fn voxelise(o: &TrainingOptions, plan: Plan, attempt: u32) -> (Item, Volume, usize) {
     const CORE: u8 = 1;
     const SHELL: u8 = 2;
+    let Plan { form, rotated, rotation, colour } = plan;
+    let shell_mm = match colour {
+        Colour::Shell { shell_mm, .. } => Some(shell_mm),
+        _ => None,
+    };
     let v = voxel_zyx();
     let e = bounding_half_extent(&rotation, form.half_extent());
     let loose: [usize; 3] = std::array::from_fn(|a| (2.0 * e[a] / v[a]).ceil() as usize + 2);
@@ -400,7 +1212,7 @@ fn voxelise(
             for x in 0..lx {
                 let d = form.sdf(to_local(&rotation, [offsets[0][z], offsets[1][y], offsets[2][x]]));
                 if d <= 0.0 {
-                    occupancy[(z * ly + y) * lx + x] = if d > -shell_mm { SHELL } else { CORE };
+                    occupancy[(z * ly + y) * lx + x] = if shell_mm.is_some_and(|s| d > -s) { SHELL } else { CORE };
                     for (a, i) in [z, y, x].into_iter().enumerate() {
                         lo[a] = lo[a].min(i);
                         hi[a] = hi[a].max(i);
@@ -413,14 +1225,16 @@ fn voxelise(
     // A voxel that shows (a face on the air) belongs to the shell even where it lies deeper than
     // `shell_mm` (a y voxel is 0.085 mm): the visible surface is always coloured.
     let steps = [ly * lx, lx, 1];
-    for i in 0..occupancy.len() {
-        if occupancy[i] == CORE {
-            let at = [i / (ly * lx), i / lx % ly, i % lx];
-            let open = (0..3).any(|a| {
-                at[a] == 0 || at[a] + 1 == loose[a] || occupancy[i - steps[a]] == 0 || occupancy[i + steps[a]] == 0
-            });
-            if open && !matches!(colour, Colour::Pattern(_)) {
-                occupancy[i] = SHELL;
+    if shell_mm.is_some() {
+        for i in 0..occupancy.len() {
+            if occupancy[i] == CORE {
+                let at = [i / (ly * lx), i / lx % ly, i % lx];
+                let open = (0..3).any(|a| {
+                    at[a] == 0 || at[a] + 1 == loose[a] || occupancy[i - steps[a]] == 0 || occupancy[i + steps[a]] == 0
+                });
+                if open {
+                    occupancy[i] = SHELL;
+                }
             }
         }
     }
@@ -444,31 +1258,127 @@ fn voxelise(
             }
         }
     }
-    let position = |z: usize, y: usize, x: usize| {
+    drop(occupancy);
+    let position = |[z, y, x]: [usize; 3]| {
         [
             (z as f64 + 0.5) * v[0] - centre_mm[0],
             (y as f64 + 0.5) * v[1] - centre_mm[1],
             (x as f64 + 0.5) * v[2] - centre_mm[2],
         ]
     };
-    match &colour {
+    let unravel = |i: usize| [i / (ny * nx), i / nx % ny, i % nx];
+    let face_materials = match &colour {
         Colour::Shell { texture, .. } => {
+            let coverage = texture.painter();
             let groups = depth_layers(shape, &labels, &shell);
-            error_diffuse(shape, &groups, |z, y, x| texture.coverage(position(z, y, x)), &mut labels);
+            error_diffuse(shape, &groups, |z, y, x| coverage(position([z, y, x])), &mut labels);
+            None
         }
         Colour::Pattern(pattern) => {
             let h = form.half_extent();
             let plan = PatternPlan::new(pattern, [0, 1, 2].map(|a| 2.0 * h[a]));
             for (i, label) in labels.iter_mut().enumerate() {
                 if *label != AIR {
-                    let p = position(i / (ny * nx), i / nx % ny, i % nx);
+                    let p = position(unravel(i));
                     *label = plan.label(std::array::from_fn(|a| p[a] + h[a]));
                 }
             }
+            None
+        }
+        Colour::Face(face) => {
+            let layer =
+                Layer { rotation: &rotation, thickness_mm: 2.0 * form.half_extent()[0], depth_mm: face.depth_mm };
+            Some(paint_layer(shape, &mut labels, &layer, face.backing, &face.design, &position))
+        }
+        Colour::Wall(wall) => {
+            let Form::Wall { wall_mm, .. } = form else { unreachable!("walls are drawn with their form") };
+            let layer = Layer { rotation: &rotation, thickness_mm: 2.0 * form.half_extent()[0], depth_mm: wall_mm };
+            paint_layer(shape, &mut labels, &layer, wall.backing, &wall.design, &position);
+            None
+        }
+    };
+    let volume = Volume::new(shape, labels, PRINTER_VOXEL_MM_XYZ);
+    let shown = face_materials.unwrap_or_else(|| volume.labels_present().iter().filter(|&&p| p).count() - 1);
+    let item = Item { attempt, form, rotated, rotation, centre_mm, colour };
+    (item, volume, shown)
+}
+
+/// The coloured layer of an axis-aligned slab or wall: `depth_mm` from its local low face across
+/// local axis 0, in a form `thickness_mm` thick.
+struct Layer<'a> {
+    rotation: &'a [[f64; 3]; 3],
+    thickness_mm: f64,
+    depth_mm: f64,
+}
+
+impl Layer<'_> {
+    /// The array axis along local axis 0.
+    fn array_axis(&self) -> usize {
+        (0..3).find(|&a| self.rotation[a][0] != 0.0).expect("slabs and walls are axis-aligned")
+    }
+
+    /// Depth in mm below the local low face of a point `p` (array axes, mm about the centre).
+    fn depth(&self, p: [f64; 3]) -> f64 {
+        to_local(self.rotation, p)[0] + self.thickness_mm / 2.0
+    }
+}
+
+/// Colours the solid voxels of an axis-aligned slab or wall: those of `layer` (and at least the
+/// outermost voxel layer on its face) show `design`, materials as they are and coverage halftoned
+/// depth layer by depth layer; the others are `backing` (none: the layer is the whole form).
+/// Returns the number of materials on the outermost voxel layer of the face.
+fn paint_layer(
+    shape: [usize; 3],
+    labels: &mut [u8],
+    layer: &Layer,
+    backing: Option<u8>,
+    design: &Design,
+    position: &dyn Fn([usize; 3]) -> [f64; 3],
+) -> usize {
+    let [_, ny, nx] = shape;
+    let unravel = |i: usize| [i / (ny * nx), i / nx % ny, i % nx];
+    let thin = layer.array_axis();
+    let plane = in_plane(thin);
+    let width = shape[plane[1]];
+    // The design depends on the position in the plane only: one lookup per column across the form.
+    let paint = design.painter();
+    let inks: Vec<Ink> = (0..shape[plane[0]] * width)
+        .map(|c| {
+            let mut at = [0; 3];
+            at[plane[0]] = c / width;
+            at[plane[1]] = c % width;
+            let p = to_local(layer.rotation, position(at));
+            paint([p[1], p[2]])
+        })
+        .collect();
+    let column = |at: [usize; 3]| at[plane[0]] * width + at[plane[1]];
+    // A voxel centre lies less than one voxel below the face exactly in the outermost layer.
+    let outermost = voxel_zyx()[thin];
+    let deepest = layer.depth_mm.max(outermost);
+    let mut halftoned = Vec::new();
+    for (i, label) in labels.iter_mut().enumerate() {
+        if *label == AIR {
+            continue;
+        }
+        let at = unravel(i);
+        match backing {
+            Some(m) if layer.depth(position(at)) >= deepest => *label = m,
+            _ => match inks[column(at)] {
+                Ink::Material(m) => *label = m,
+                Ink::Coverage(_) => halftoned.push(i),
+            },
         }
     }
-    let item = Item { attempt, form, rotated, rotation, centre_mm, colour };
-    (item, Volume::new(shape, labels, PRINTER_VOXEL_MM_XYZ))
+    let groups = depth_layers(shape, labels, &halftoned);
+    let desired = |z, y, x| inks[column([z, y, x])].coverage().expect("only coverage voxels are grouped");
+    error_diffuse(shape, &groups, desired, labels);
+    let mut shown = [false; 256];
+    for (i, &label) in labels.iter().enumerate() {
+        if label != AIR && layer.depth(position(unravel(i))) < outermost {
+            shown[label as usize] = true;
+        }
+    }
+    shown.iter().filter(|&&s| s).count()
 }
 
 /// A pattern across `axis` of a box of `sides_mm`; cells are at most half the box's sides, so that
@@ -595,7 +1505,7 @@ impl<'a> PatternPlan<'a> {
 /// A smooth random CMYK coverage field over position (mm, array axes, about the form's centre):
 /// a light base tint, one low-frequency wave band per ink and a few spots.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Texture {
+pub struct SmoothTexture {
     pub base: [f64; 4],
     pub bands: Vec<Band>,
     pub spots: Vec<Spot>,
@@ -619,7 +1529,7 @@ pub struct Spot {
     pub tint: [f64; 4],
 }
 
-impl Texture {
+impl SmoothTexture {
     /// A texture for a form of array half extents `e` (mm).
     fn new(rng: &mut Pcg32, e: [f64; 3], saturated: bool) -> Self {
         let base = [0; 4].map(|_| {
@@ -651,7 +1561,7 @@ impl Texture {
                 Spot { centre_mm, radius_mm, tint }
             })
             .collect();
-        Texture { base, bands, spots }
+        SmoothTexture { base, bands, spots }
     }
 
     /// CMYK coverage at `p` (z, y, x) mm about the form's centre, inside the simplex (sum ≤ 1).
@@ -692,18 +1602,31 @@ mod tests {
         let c = Form::Cylinder { diameter_mm: 2.0, height_mm: 4.0 };
         assert!((c.sdf([0.0, 0.0, 0.5]) + 0.5).abs() < 1e-12);
         assert!((c.sdf([3.0, 0.0, 0.0]) - 1.0).abs() < 1e-12);
+        // A wall and its backing make one box, wall + backing thick.
+        let w = Form::Wall { wall_mm: 0.5, backing_mm: 1.5, sides_mm: [3.0, 4.0] };
+        assert!((w.sdf([0.0; 3]) + 1.0).abs() < 1e-12);
+        assert!((w.sdf([1.5, 0.0, 0.0]) - 0.5).abs() < 1e-12);
+        assert!((w.sdf([0.0, 0.0, 2.5]) - 0.5).abs() < 1e-12);
     }
 
     #[test]
     fn rotations_are_orthonormal() {
         let mut rng = Pcg32::new(3, 4);
-        for r in [random_rotation(&mut rng), random_rotation(&mut rng), axis_permutation(1), axis_permutation(2)] {
+        let turned = [axis_permutation_reversed(0, true), axis_permutation_reversed(2, true)];
+        for r in [random_rotation(&mut rng), random_rotation(&mut rng), axis_permutation(1), axis_permutation(2)]
+            .into_iter()
+            .chain(turned)
+        {
             for i in 0..3 {
                 for j in 0..3 {
                     let d: f64 = (0..3).map(|k| r[k][i] * r[k][j]).sum();
                     assert!((d - f64::from(i == j)).abs() < 1e-12);
                 }
             }
+            let det = r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1])
+                - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
+                + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0]);
+            assert!((det - 1.0).abs() < 1e-12, "improper: {r:?}");
         }
     }
 
@@ -714,10 +1637,20 @@ mod tests {
             TrainingOptions { border: 0, ..Default::default() },
             TrainingOptions { pattern_share: 1.5, ..Default::default() },
             TrainingOptions { shell_mm: [0.0, 0.1], ..Default::default() },
+            TrainingOptions { wall_mm: [2.0, 0.2], ..Default::default() },
+            TrainingOptions { layer_mm: [-0.1, 1.0], ..Default::default() },
+            TrainingOptions { image_frequency: [0.0, 5.0], ..Default::default() },
+            TrainingOptions { image_share: -0.1, ..Default::default() },
+            // The kinds' shares add up to more than 1.
+            TrainingOptions { pattern_share: 0.5, textured_slab_share: 0.4, wall_share: 0.2, ..Default::default() },
+            TrainingOptions { max_voxels: 0, ..Default::default() },
         ];
         for o in bad {
             assert!(build(&o, 0).is_err(), "{o:?}");
         }
+        let o = TrainingOptions::default();
+        let kinds = o.pattern_share + o.textured_slab_share + o.wall_share;
+        assert!((kinds - 0.65).abs() < 1e-12, "shells should keep 35 %: {kinds}");
     }
 
     #[test]
@@ -729,16 +1662,34 @@ mod tests {
         assert_eq!(again.item.attempt, 1);
         assert_ne!(again.volume.shape, first.volume.shape);
         // 1 mm cubes all have one shape: excluding it leaves nothing to draw, which is an error.
-        let cube = TrainingOptions { size_mm: [1.0, 1.0], pattern_share: 1.0, ..o };
+        let cube = TrainingOptions {
+            size_mm: [1.0, 1.0],
+            pattern_share: 1.0,
+            textured_slab_share: 0.0,
+            wall_share: 0.0,
+            ..o.clone()
+        };
         let shape = build(&cube, 0).unwrap().volume.shape;
         let err = build_avoiding(&cube, 0, &[shape]).unwrap_err();
         assert!(err.to_string().contains("test volume"), "{err}");
+        // Textured slabs alone, then walls alone: an excluded shape is redrawn as well.
+        for kind in [[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]] {
+            let o = TrainingOptions {
+                pattern_share: kind[0],
+                textured_slab_share: kind[1],
+                wall_share: kind[2],
+                ..o.clone()
+            };
+            let first = build(&o, 2).unwrap();
+            let again = build_avoiding(&o, 2, &[first.volume.shape]).unwrap();
+            assert!(again.item.attempt > first.item.attempt && again.volume.shape != first.volume.shape);
+        }
     }
 
     #[test]
     fn all_forms_and_patterns_occur() {
         let o = TrainingOptions { size_mm: [1.0, 1.6], ..Default::default() };
-        let items: Vec<Item> = (0..40).map(|i| build(&o, i).unwrap().item).collect();
+        let items: Vec<Item> = (0..80).map(|i| build(&o, i).unwrap().item).collect();
         for name in ["sphere", "box", "cylinder", "slab", "torus"] {
             assert!(
                 items.iter().any(|it| matches!(it.colour, Colour::Shell { .. }) && it.form.name() == name),
@@ -747,6 +1698,124 @@ mod tests {
         }
         for kind in ["stripes", "checker", "blobs"] {
             assert!(items.iter().any(|it| matches!(&it.colour, Colour::Pattern(p) if p.kind == kind)), "{kind}");
+        }
+    }
+
+    #[test]
+    fn every_kind_occurs_with_about_its_share() {
+        let o = TrainingOptions { size_mm: [1.0, 1.6], ..Default::default() };
+        let items: Vec<Item> = (0..100).map(|i| build(&o, i).unwrap().item).collect();
+        let count = |f: &dyn Fn(&Item) -> bool| items.iter().filter(|it| f(it)).count();
+        let shells = count(&|it| matches!(it.colour, Colour::Shell { .. }));
+        let faces = count(&|it| matches!(it.colour, Colour::Face(_)));
+        let walls = count(&|it| matches!(it.colour, Colour::Wall(_)));
+        let patterns = count(&|it| matches!(it.colour, Colour::Pattern(_)));
+        // Within 12 of the expected count: 2.5 binomial standard deviations of 100 draws or more.
+        for (what, n, share) in
+            [("shells", shells, 35), ("faces", faces, 30), ("walls", walls, 15), ("patterns", patterns, 20)]
+        {
+            assert!(n.abs_diff(share) <= 12, "{n} {what} of 100, expected about {share}");
+        }
+        let image = |it: &Item| matches!(it.colour, Colour::Shell { texture: ShellTexture::Image { .. }, .. });
+        let smooth = |it: &Item| matches!(it.colour, Colour::Shell { texture: ShellTexture::Smooth(_), .. });
+        assert!(count(&image) >= 8 && count(&smooth) >= 8, "image {} smooth {}", count(&image), count(&smooth));
+        for name in ["mosaic", "waves"] {
+            let shell = |it: &Item| it.colour.label() == format!("shell:{name}");
+            assert!(count(&shell) > 0, "no shell with a {name} image");
+        }
+        let backed = |it: &Item| matches!(&it.colour, Colour::Wall(w) if w.backing.is_some());
+        let free = |it: &Item| matches!(&it.colour, Colour::Wall(w) if w.backing.is_none());
+        assert!(count(&backed) > 0 && count(&free) > 0, "backed {} free {}", count(&backed), count(&free));
+        let full = |it: &Item| matches!(&it.colour, Colour::Face(f) if f.backing.is_none());
+        let layered = |it: &Item| matches!(&it.colour, Colour::Face(f) if f.backing.is_some());
+        assert!(count(&full) > 0 && count(&layered) > 0, "full {} layered {}", count(&full), count(&layered));
+        // The thin axis of slabs and walls takes all three array axes.
+        for axis in 0..3 {
+            let across =
+                |it: &Item| matches!(it.colour, Colour::Face(_) | Colour::Wall(_)) && it.rotation[axis][0] != 0.0;
+            assert!(count(&across) > 0, "no slab or wall across axis {axis}");
+        }
+    }
+
+    #[test]
+    fn every_face_design_occurs() {
+        let o = TrainingOptions {
+            size_mm: [1.0, 1.6],
+            slab_mm: [0.3, 0.6],
+            pattern_share: 0.0,
+            textured_slab_share: 1.0,
+            wall_share: 0.0,
+            ..Default::default()
+        };
+        let labels: Vec<String> = (0..60).map(|i| build(&o, i).unwrap().item.colour.label()).collect();
+        for name in ["edge", "checker", "stripes", "patches", "gradient", "strokes", "mosaic", "waves", "tint"] {
+            assert!(labels.contains(&format!("face:{name}")), "no face:{name} in {labels:?}");
+        }
+    }
+
+    #[test]
+    fn designs_give_inks_in_the_simplex_and_show_both_sides() {
+        let o = TrainingOptions::default();
+        let mut rng = Pcg32::new(11, 12);
+        for (kind, _) in FACE_DESIGNS {
+            for _ in 0..20 {
+                let design = draw_design(&o, &mut rng, kind, [1.5, 2.0], 0.085);
+                let paint = design.painter();
+                let mut seen = Vec::new();
+                for i in 0..=30 {
+                    for j in 0..=40 {
+                        let ink = paint([-1.5 + 0.1 * f64::from(i), -2.0 + 0.1 * f64::from(j)]);
+                        if let Ink::Coverage(c) = ink {
+                            assert!(c.iter().all(|&v| (0.0..=1.0).contains(&v)), "{kind}: {c:?}");
+                            assert!(c.iter().sum::<f64>() <= 1.0 + 1e-12, "{kind}: {c:?}");
+                        }
+                        if !seen.contains(&ink) {
+                            seen.push(ink);
+                        }
+                    }
+                }
+                // Hard-edged designs show two inks or more on a 3 × 4 mm face.
+                if ["edge", "checker", "stripes"].contains(&kind) {
+                    assert!(seen.len() >= 2, "{kind}: one ink only in {design:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_mosaic_finds_the_nearest_cell() {
+        let mosaic = Mosaic::new(0.4, 2.0, 0.5, 9);
+        let mut rng = Pcg32::new(5, 6);
+        for _ in 0..500 {
+            let uv = [rng.range(-2.0, 2.0), rng.range(-2.0, 2.0)];
+            let d = |c: &[f64; 2]| (c[0] - uv[0]).powi(2) + (c[1] - uv[1]).powi(2);
+            let nearest = mosaic.cells.iter().fold(&mosaic.cells[0], |b, c| if d(&c.0) < d(&b.0) { c } else { b });
+            assert_eq!(mosaic.coverage(uv), nearest.1, "{uv:?}");
+        }
+    }
+
+    #[test]
+    fn frequencies_cover_their_range_by_octaves() {
+        let mut rng = Pcg32::new(1, 2);
+        let f: Vec<f64> = (0..4000).map(|_| random_frequency(&mut rng, [0.2, 5.0])).collect();
+        assert!(f.iter().all(|&f| (0.2..=5.0).contains(&f)));
+        // Log-uniform: each octave band of the range holds about a quarter.
+        let q = (25f64).sqrt().sqrt();
+        for band in 0..4 {
+            let lo = 0.2 * q.powi(band);
+            let share = f.iter().filter(|&&f| f >= lo && f < lo * q).count() as f64 / 4000.0;
+            assert!((share - 0.25).abs() < 0.03, "band {band}: {share}");
+        }
+    }
+
+    #[test]
+    fn items_round_trip_through_json() {
+        let o = TrainingOptions { size_mm: [1.0, 1.6], ..Default::default() };
+        for i in 0..30 {
+            let item = build(&o, i).unwrap().item;
+            let json = serde_json::to_value(&item).unwrap();
+            let back: Item = serde_json::from_value(json.clone()).unwrap();
+            assert_eq!(back, item, "{json}");
         }
     }
 }

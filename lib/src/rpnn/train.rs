@@ -216,9 +216,11 @@ pub struct EpochReport {
     /// Exact errors after the epoch: the training subset and every validation voxel.
     pub train: Errors,
     pub validation: Option<Errors>,
-    /// `train.rmse` and `validation.rmse`, for the learning curves.
+    /// `train.rmse`, `validation.rmse` and their ΔE2000 means, for the learning curves.
     pub train_rmse: f64,
     pub validation_rmse: Option<f64>,
+    pub train_de2000: Option<f64>,
+    pub validation_de2000: Option<f64>,
     /// Seconds of training steps in this epoch (with the stencils they filled), and training
     /// samples per second over them.
     pub train_seconds: f64,
@@ -423,6 +425,8 @@ pub fn train(
             validation: validation_errors,
             train_rmse: train_errors.rmse,
             validation_rmse: validation_errors.map(|e| e.rmse),
+            train_de2000: train_errors.de2000_mean,
+            validation_de2000: validation_errors.and_then(|e| e.de2000_mean),
             train_seconds: epoch_train_s,
             samples_per_s: done as f64 / epoch_train_s.max(1e-9),
             eval_seconds: eval_start.elapsed().as_secs_f64(),
