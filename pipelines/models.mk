@@ -22,34 +22,44 @@ FINETUNE_LR ?= 1e-4
 # The training set: RPNN_PARTS parts of RPNN_PART_VOLUMES volumes (one seed, disjoint index ranges,
 # so `make -j` makes them in parallel and a part that exists is never made again), each volume with
 # up to RPNN_SAMPLES_PER_VOLUME surface voxels at RPNN_SPP samples per voxel and channel: 320
-# volumes, about 1.5 M (voxel, channel) samples. More voxels at fewer samples each beat fewer at
-# more for the same Monte Carlo time (README, "the training set").
+# volumes, about 1.5 M (voxel, channel) samples. Monte Carlo costs far less than training per
+# sample here (README, "the training set"), so the set takes many voxels and many samples each.
 RPNN_PARTS ?= 8
 RPNN_PART_VOLUMES ?= 40
 RPNN_SAMPLES_PER_VOLUME ?= 1600
-RPNN_SPP ?= 64
-RPNN_EPOCHS ?= 12
+RPNN_SPP ?= 128
+RPNN_EPOCHS ?= 16
+# The loss that won the study (make rpnn-study: lowest held-out ΔE2000, linear RMSE not worse).
+RPNN_LOSS ?= log
 RPNN_PART_NAMES := $(shell seq -f 'part-%02g' 0 $$(( $(RPNN_PARTS) - 1 )))
 RPNN_TRAINING_SETS := $(addprefix $(RPNN_TRAINING)/,$(RPNN_PART_NAMES))
 RPNN_TRAINING_DATA := $(foreach s,$(RPNN_TRAINING_SETS),--data $(s))
 # Fine-tuning uses the first two parts (80 volumes).
 RPNN_FINETUNE_DATA := $(foreach s,$(wordlist 1,2,$(RPNN_TRAINING_SETS)),--data $(s))
 
-.PHONY: rpnn-model rpnn-model-gauss rpnn-model-repnet training-repnets rpnn-heldout rpnn-training-set
+.PHONY: rpnn-model rpnn-model-resume rpnn-curves rpnn-model-gauss rpnn-model-repnet training-repnets rpnn-heldout rpnn-training-set
 
 rpnn-training-set: $(addsuffix /manifest.json,$(RPNN_TRAINING_SETS))
 
 $(RPNN_TRAINING)/part-%/manifest.json: | build
-	$(BIN)/make-training-set --count $(RPNN_PART_VOLUMES) --first $$(( 10#$* * $(RPNN_PART_VOLUMES) )) --samples-per-volume $(RPNN_SAMPLES_PER_VOLUME) --spp $(RPNN_SPP) --seed 1 --quiet -o $(@D)
+	$(BIN)/make-training-set --count $(RPNN_PART_VOLUMES) --first $$(expr $* \* $(RPNN_PART_VOLUMES)) --samples-per-volume $(RPNN_SAMPLES_PER_VOLUME) --spp $(RPNN_SPP) --seed 1 --quiet -o $(@D)
 
-# m34 from the reference initialisation: box stencils, MSE, Adam at 1e-3 falling on a cosine to
-# 1e-5 over RPNN_EPOCHS epochs. An interrupted run continues with
-# `train-rpnn $(RPNN_TRAINING_DATA) --resume data/models/m34 --epochs $(RPNN_EPOCHS)`.
+# m34 from the reference initialisation: box stencils, the RPNN_LOSS loss, Adam at 1e-3 falling on
+# a cosine to 1e-5 over RPNN_EPOCHS epochs; then its learning curves. An interrupted run continues
+# with `make rpnn-model-resume`, to the same weights.
 rpnn-model: rpnn-training-set | build
-	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --epochs $(RPNN_EPOCHS) --cosine-epochs $(RPNN_EPOCHS) --seed 1 --quiet -o data/models/m34
+	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --loss $(RPNN_LOSS) --epochs $(RPNN_EPOCHS) --cosine-epochs $(RPNN_EPOCHS) --seed 1 --quiet -o data/models/m34
+	$(MAKE) --no-print-directory rpnn-curves
+
+rpnn-model-resume: rpnn-training-set | build
+	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --resume data/models/m34 --epochs $(RPNN_EPOCHS) --quiet
+	$(MAKE) --no-print-directory rpnn-curves
+
+rpnn-curves: | build
+	$(BIN)/picture curves --log data/models/m34/log.jsonl --y train_rmse,validation_rmse,train_de2000,validation_de2000 -o docs/images/m34-learning-curves.png
 
 rpnn-model-gauss: rpnn-training-set | build
-	$(BIN)/train-rpnn $(RPNN_FINETUNE_DATA) --source gauss --init $(RPNN_MODEL) --epochs $(FINETUNE_EPOCHS) --learning-rate $(FINETUNE_LR) --seed 1 --quiet -o $(RPNN_MODEL_GAUSS)
+	$(BIN)/train-rpnn $(RPNN_FINETUNE_DATA) --loss $(RPNN_LOSS) --source gauss --init $(RPNN_MODEL) --epochs $(FINETUNE_EPOCHS) --learning-rate $(FINETUNE_LR) --seed 1 --quiet -o $(RPNN_MODEL_GAUSS)
 
 # One representation network per channel and volume of a small subset of the training set (its
 # first RPNN_REPNET_VOLUMES volumes, made again as a set of their own: 45 s of networks per volume),
@@ -73,7 +83,7 @@ training-repnets: $(RPNN_REPNET_SET)/manifest.json | build
 	done
 
 rpnn-model-repnet: training-repnets | build
-	$(BIN)/train-rpnn --data $(RPNN_REPNET_SET) --source repnet --repnet-models $(TRAINING_REPNETS) --init $(RPNN_MODEL) --epochs $(FINETUNE_EPOCHS) --learning-rate $(FINETUNE_LR) --seed 1 --quiet -o $(RPNN_MODEL_REPNET)
+	$(BIN)/train-rpnn --data $(RPNN_REPNET_SET) --loss $(RPNN_LOSS) --source repnet --repnet-models $(TRAINING_REPNETS) --init $(RPNN_MODEL) --epochs $(FINETUNE_EPOCHS) --learning-rate $(FINETUNE_LR) --seed 1 --quiet -o $(RPNN_MODEL_REPNET)
 
 # 24 volumes no model saw (another seed), at 256 spp.
 $(RPNN_HELDOUT)/manifest.json: | build

@@ -2,6 +2,7 @@
 //! (issue 6 item 4; rpnn-reference.md §8).
 
 use clap::Parser;
+use printvol::evaluation::summary::this_machine;
 use printvol::log::{Log, run_tool};
 use printvol::nn::adam::Adam;
 use printvol::rpnn::checkpoint::{
@@ -322,7 +323,7 @@ fn run(args: &Args) -> Result<()> {
     let start = json!({"event": "start", "options": options, "validation_fraction": validation_fraction,
                        "init": init, "resumed_from_epoch": resume.as_ref().map(|r| r.progress.epochs_done),
                        "parameters": model.parameter_count(), "data": data_json,
-                       "threads": rayon::current_num_threads()});
+                       "threads": rayon::current_num_threads(), "machine": this_machine()});
     observer.write(&start)?;
     log.event("start", start);
 
@@ -333,7 +334,8 @@ fn run(args: &Args) -> Result<()> {
     config.extra.insert(
         "training".into(),
         json!({"options": options, "validation_fraction": validation_fraction,
-        "init": init, "data": data_json, "summary": summary}),
+        "init": init, "data": data_json, "summary": summary, "machine": this_machine(),
+        "log": "log.jsonl (every run of this folder, resumed ones appended)"}),
     );
     config.extra.insert("validation_rmse".into(), json!(summary.validation_rmse));
     config.extra.insert("train_rmse".into(), json!(summary.train_rmse));

@@ -11,7 +11,7 @@ use std::fmt::Write;
 use std::path::{Component, Path, PathBuf};
 
 /// The machine the numbers were measured on, and the date of the report.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Machine {
     pub cpu: String,
     pub cores: usize,
