@@ -150,7 +150,12 @@ fn bad_input_fails_cleanly() {
     let at = v.labels.iter().position(|&l| l != 0).unwrap();
     v.labels[at] = 9;
     v.save(&volume, None).unwrap();
-    assert_fails_cleanly(EXE, &["--data", s(&relabelled), "--epochs", "1", "-o", s(&out)], "train-00000.npy", Some(&out));
+    assert_fails_cleanly(
+        EXE,
+        &["--data", s(&relabelled), "--epochs", "1", "-o", s(&out)],
+        "train-00000.npy",
+        Some(&out),
+    );
 }
 
 /// `--resume` (issue 11 item 2): 2 epochs then 2 more give bit for bit the weights, optimiser
@@ -199,10 +204,18 @@ fn two_plus_two_epochs_equal_four() {
     }
     let before = bytes(split.join("weights.safetensors"));
     assert_fails_cleanly(EXE, &resume(&["--epochs", "4"], set(), &split), "already has 4 epochs", None);
-    assert_fails_cleanly(EXE, &resume(&["--epochs", "6", "--batch-size", "16"], set(), &split), "options.batch_size", None);
+    assert_fails_cleanly(
+        EXE,
+        &resume(&["--epochs", "6", "--batch-size", "16"], set(), &split),
+        "options.batch_size",
+        None,
+    );
     assert_fails_cleanly(EXE, &resume(&["--epochs", "6", "--loss", "mse"], set(), &split), "options.loss", None);
     let other = t.join("other-set");
-    run_ok(MAKE_SET, &["--count", "2", "--seed", "9", "--samples-per-volume", "8", "--spp", "4", "--quiet", "-o", s(&other)]);
+    run_ok(
+        MAKE_SET,
+        &["--count", "2", "--seed", "9", "--samples-per-volume", "8", "--spp", "4", "--quiet", "-o", s(&other)],
+    );
     assert_fails_cleanly(EXE, &resume(&["--epochs", "6"], &other, &split), "data.sets", None);
     assert!(bytes(split.join("weights.safetensors")) == before, "a refused resume changed the model");
     // A folder of another architecture: a repnet model folder is not m34.
@@ -211,13 +224,13 @@ fn two_plus_two_epochs_equal_four() {
     let mut config: Value = serde_json::from_str(&std::fs::read_to_string(one.join("config.json")).unwrap()).unwrap();
     config["architecture"] = "repnet".into();
     std::fs::write(foreign.join("checkpoint/config.json"), config.to_string()).unwrap();
+    assert_fails_cleanly(EXE, &["--data", s(set()), "--resume", s(&foreign), "--epochs", "6"], "architecture", None);
     assert_fails_cleanly(
         EXE,
-        &["--data", s(set()), "--resume", s(&foreign), "--epochs", "6"],
-        "architecture",
+        &["--data", s(set()), "--resume", s(&t.join("none")), "--epochs", "6"],
+        "no checkpoint",
         None,
     );
-    assert_fails_cleanly(EXE, &["--data", s(set()), "--resume", s(&t.join("none")), "--epochs", "6"], "no checkpoint", None);
 }
 
 /// Every file under `dir` (two levels: the set and its volumes/ folder).

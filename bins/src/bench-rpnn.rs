@@ -1,14 +1,15 @@
 //! `bench-rpnn`: throughput of the appearance network m34 (inference as rpnn-predict runs it,
-//! training steps as train-rpnn runs them) against the machine's own matrix-product ceiling.
+//! training steps as train-rpnn runs them, and the bf16 inference pass on AMX where the CPU has
+//! it) against the machine's own matrix-product ceiling.
 
 use clap::Parser;
+use printvol::Error;
 use printvol::log::{Log, run_tool};
 use printvol::materials::{AIR, Materials};
 use printvol::nn::Dense;
 use printvol::nn::adam::Adam;
 use printvol::rng::Pcg32;
-use printvol::rpnn::{self, INPUTS, LEVEL_VALUES, LEVELS, M34, STATE};
-use printvol::Error;
+use printvol::rpnn::{self, INPUTS, LEVEL_VALUES, LEVELS, M34, M34Bf16, STATE};
 use serde_json::{Value, json};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -21,6 +22,9 @@ use std::time::Instant;
 ///   predict   evaluations/s of M34::predict (what rpnn-predict runs) on --predict-n stencils
 ///   train     samples/s of one training step, M34::mse_gradient on --train-batch stencils plus
 ///             the Adam step (as train-rpnn runs it)
+///   bf16      where the CPU has AMX-BF16: the bf16 product's rate (2048 × 480 × 480 in blocks
+///             of 256 rows) and evaluations/s of M34Bf16::predict_into, the inference pass with
+///             bf16 products, with its largest and RMS difference from the f32 outputs
 ///
 /// and each pass's fraction of the ceiling: rate × FLOPs per evaluation (from the layer shapes;
 /// forward + backward for training) / gemm FLOP/s. Each figure is the fastest of --repeats runs
@@ -60,6 +64,8 @@ struct Cli {
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum Pass {
     Predict,
+    /// The bf16 predict alone (the f32 outputs it is compared with run once, untimed).
+    PredictBf16,
     Train,
 }
 
@@ -75,27 +81,61 @@ fn machine() -> Value {
     let flags = field("flags").unwrap_or_default();
     let wanted = ["avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16"];
     let present: Vec<&str> = wanted.iter().copied().filter(|f| flags.split_whitespace().any(|x| x == *f)).collect();
-    let logical = info.lines().filter(|l| l.starts_with("processor")).count();
+    let this = printvol::evaluation::summary::this_machine();
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
     json!({
-        "cpu": field("model name").unwrap_or_else(|| "unknown".into()),
-        "logical_cpus": logical,
+        "cpu": this.cpu,
+        "logical_cpus": this.cores,
         "threads": rayon::current_num_threads(),
         "flags": present,
         "loadavg_at_start": load.split_whitespace().take(3).collect::<Vec<_>>().join(" "),
     })
 }
 
-/// Runs `f` once to warm up, then `repeats` times; the fastest run's seconds.
+/// Runs `f` once to warm up, then `repeats` times; the fastest run's seconds (0 repeats: the
+/// warm-up's).
 fn fastest(repeats: usize, mut f: impl FnMut()) -> f64 {
+    let t = Instant::now();
     f();
-    (0..repeats.max(1))
+    if repeats == 0 {
+        return t.elapsed().as_secs_f64();
+    }
+    (0..repeats)
         .map(|_| {
             let t = Instant::now();
             f();
             t.elapsed().as_secs_f64()
         })
         .fold(f64::INFINITY, f64::min)
+}
+
+/// Rows of the bf16 reference product.
+const AMX_ROWS: usize = 2048;
+
+/// The rate (FLOP/s) of the AMX bf16 product as [`M34Bf16`] runs it: blocks of 256 × 480 × 480,
+/// one per rayon task.
+fn amx_ceiling(repeats: usize) -> f64 {
+    use printvol::nn::amx::{Aligned, PackedBf16, matmul_bf16, to_bf16};
+    use rayon::prelude::*;
+    const BLOCK: usize = 256;
+    let mut rng = Pcg32::new(7, 3);
+    let weight: Vec<f32> = (0..STATE * STATE).map(|_| rng.range(-0.05, 0.05) as f32).collect();
+    let mut w = PackedBf16::zeros(STATE, STATE);
+    w.set(0, &weight, STATE, STATE);
+    let blocks: Vec<(Aligned<u16>, std::sync::Mutex<Aligned<f32>>)> = (0..AMX_ROWS / BLOCK)
+        .map(|_| {
+            let mut a = Aligned::<u16>::zeros(BLOCK * STATE);
+            a.as_mut_slice().iter_mut().for_each(|v| *v = to_bf16(rng.range(0.0, 1.0) as f32));
+            (a, std::sync::Mutex::new(Aligned::<f32>::zeros(BLOCK * STATE)))
+        })
+        .collect();
+    let s = fastest(repeats.max(50), || {
+        blocks.par_iter().for_each(|(a, c)| {
+            let mut c = c.lock().unwrap();
+            matmul_bf16(BLOCK, STATE, a.as_slice(), STATE, &w, c.as_mut_slice(), STATE, false);
+        })
+    });
+    2.0 * (AMX_ROWS * STATE * STATE) as f64 / s
 }
 
 /// `n` stencils: per cell a mixture of two random materials, or air, in one random channel.
@@ -161,7 +201,7 @@ fn main() -> ExitCode {
         let gx: Vec<f32> = (0..cli.gemm_rows * STATE).map(|_| rng.range(0.0, 1.0) as f32).collect();
         let mut gy = vec![0f32; cli.gemm_rows * STATE];
         let gemm_flops = 2.0 * (cli.gemm_rows * STATE * STATE) as f64;
-        let gemm_s = fastest(cli.repeats.max(10), || layer.forward(&gx, cli.gemm_rows, &mut gy));
+        let gemm_s = fastest(cli.repeats.max(50), || layer.forward(&gx, cli.gemm_rows, &mut gy));
         let gemm_rate = gemm_flops / gemm_s;
         record(
             "gemm",
@@ -193,24 +233,65 @@ fn main() -> ExitCode {
         if cli.only != Some(Pass::Train) {
             let x = stencils(cli.predict_n, cli.seed);
             let mut y = vec![0f32; cli.predict_n];
-            let predict_s = fastest(cli.repeats, || model.predict_into(&x, &mut y));
-            let evals = cli.predict_n as f64 / predict_s;
-            let rate = evals * flops.forward as f64;
-            let mean = y.iter().map(|&v| v as f64).sum::<f64>() / y.len() as f64;
-            record(
-                "predict",
-                json!({"n": cli.predict_n, "seconds": predict_s, "evals_per_s": evals, "gflop_per_s": rate / 1e9,
-                       "fraction_of_gemm": rate / gemm_rate, "mean_output": mean}),
-            );
-            println!(
-                "| predict, {} stencils | {evals:.0} evaluations/s | {:.1} | {:.3} |",
-                cli.predict_n,
-                rate / 1e9,
-                rate / gemm_rate
-            );
+            let repeats = if cli.only == Some(Pass::PredictBf16) { 0 } else { cli.repeats };
+            let predict_s = fastest(repeats, || model.predict_into(&x, &mut y));
+            if repeats > 0 {
+                let evals = cli.predict_n as f64 / predict_s;
+                let rate = evals * flops.forward as f64;
+                let mean = y.iter().map(|&v| v as f64).sum::<f64>() / y.len() as f64;
+                record(
+                    "predict",
+                    json!({"n": cli.predict_n, "seconds": predict_s, "evals_per_s": evals, "gflop_per_s": rate / 1e9,
+                           "fraction_of_gemm": rate / gemm_rate, "mean_output": mean}),
+                );
+                println!(
+                    "| predict, {} stencils | {evals:.0} evaluations/s | {:.1} | {:.3} |",
+                    cli.predict_n,
+                    rate / 1e9,
+                    rate / gemm_rate
+                );
+            }
+            // The bf16 pass on AMX where the machine has it, against the f32 outputs.
+            match M34Bf16::new(&model) {
+                Some(fast) => {
+                    let amx_rate = amx_ceiling(cli.repeats);
+                    record("gemm_bf16", json!({"m": AMX_ROWS, "n": STATE, "k": STATE, "gflop_per_s": amx_rate / 1e9}));
+                    println!(
+                        "| bf16 product on AMX, {AMX_ROWS} × {STATE} × {STATE} in blocks of 256 rows, all threads | | {:.1} | {:.3} |",
+                        amx_rate / 1e9,
+                        amx_rate / gemm_rate
+                    );
+                    let mut y16 = vec![0f32; cli.predict_n];
+                    let s = fastest(cli.repeats, || fast.predict_into(&x, &mut y16));
+                    let evals = cli.predict_n as f64 / s;
+                    let rate = evals * flops.forward as f64;
+                    let scale = y.iter().fold(0f32, |m, v| m.max(v.abs())) as f64;
+                    let diff: Vec<f64> = y.iter().zip(&y16).map(|(a, b)| (*a as f64 - *b as f64).abs()).collect();
+                    let max_diff = diff.iter().fold(0f64, |m, &d| m.max(d));
+                    let rms_diff = (diff.iter().map(|d| d * d).sum::<f64>() / diff.len() as f64).sqrt();
+                    record(
+                        "predict_bf16",
+                        json!({"n": cli.predict_n, "seconds": s, "evals_per_s": evals, "gflop_per_s": rate / 1e9,
+                               "fraction_of_gemm": rate / gemm_rate, "fraction_of_gemm_bf16": rate / amx_rate,
+                               "max_abs_diff_vs_f32": max_diff,
+                               "rms_diff_vs_f32": rms_diff, "max_f32_output": scale}),
+                    );
+                    println!(
+                        "| predict in bf16 on AMX (M34Bf16), {} stencils; differs from f32 by {max_diff:.1e} at most, {rms_diff:.1e} RMS (outputs up to {scale:.2}) | {evals:.0} evaluations/s | {:.1} | {:.3} ({:.3} of the bf16 product) |",
+                        cli.predict_n,
+                        rate / 1e9,
+                        rate / gemm_rate,
+                        rate / amx_rate
+                    );
+                }
+                None => {
+                    record("predict_bf16", json!({"available": false}));
+                    println!("| predict in bf16 on AMX | not available on this machine | | |");
+                }
+            }
         }
 
-        if cli.only != Some(Pass::Predict) {
+        if cli.only.is_none() || cli.only == Some(Pass::Train) {
             // One training step as train-rpnn takes it: the gradient, then Adam over the tensors.
             let b = cli.train_batch;
             let tx = stencils(b, cli.seed + 1);

@@ -131,7 +131,9 @@ fn requested_options(args: &Args) -> Result<TrainOptions> {
         batch_size: args.batch_size.unwrap_or(BATCH_SIZE),
         learning_rate,
         schedule: match args.cosine_epochs {
-            Some(epochs) => Schedule::Cosine { epochs, floor: args.min_learning_rate.unwrap_or(DEFAULT_MIN_LEARNING_RATE) },
+            Some(epochs) => {
+                Schedule::Cosine { epochs, floor: args.min_learning_rate.unwrap_or(DEFAULT_MIN_LEARNING_RATE) }
+            }
             None => Schedule::Constant,
         },
         loss: Loss::parse(args.loss.as_deref().unwrap_or("mse"))?,
@@ -199,7 +201,9 @@ fn run(args: &Args) -> Result<()> {
             if let Some(field) = requested.differences(&stored).into_iter().find(|f| given.contains(f)) {
                 return Err(Error::format(
                     &state_path,
-                    format!("field `options.{field}` differs from the command line's: a resumed run keeps its settings"),
+                    format!(
+                        "field `options.{field}` differs from the command line's: a resumed run keeps its settings"
+                    ),
                 ));
             }
             if args.validation_fraction.is_some_and(|f| f != state.data.validation_fraction) {
@@ -353,10 +357,8 @@ fn base_config(args: &Args, out: &Path, options: &TrainOptions, input: &StencilI
     if let Some(init) = &args.init {
         config.extra.insert("initialisation".into(), json!({"from_model": init}));
     }
-    config.name = args
-        .name
-        .clone()
-        .unwrap_or_else(|| out.file_name().map_or("m34".into(), |n| n.to_string_lossy().into_owned()));
+    config.name =
+        args.name.clone().unwrap_or_else(|| out.file_name().map_or("m34".into(), |n| n.to_string_lossy().into_owned()));
     config.trained = true;
     config.description = format!(
         "m34 trained by train-rpnn on {} stencils of {} against Monte Carlo ground truth: loss {:?}, \

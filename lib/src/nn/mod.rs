@@ -5,6 +5,7 @@
 //! the representation network (`repnet`) and the appearance network build on these pieces.
 
 pub mod adam;
+pub mod amx;
 pub mod dense;
 
 pub use dense::{Dense, bias_relu, bias_residual_relu, column_sums, relu, relu_backward};

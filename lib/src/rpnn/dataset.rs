@@ -258,10 +258,7 @@ impl Dataset {
                 }
                 let present = volume.labels_present();
                 let labels = (0..=255u8)
-                    .filter(|&l| {
-                        present[l as usize]
-                            && (0..CHANNELS).any(|c| mats.coefficients(l, c) != (0.0, 0.0))
-                    })
+                    .filter(|&l| present[l as usize] && (0..CHANNELS).any(|c| mats.coefficients(l, c) != (0.0, 0.0)))
                     .count();
                 let start = data.voxels();
                 data.voxel_volume.extend(std::iter::repeat_n(data.volumes.len() as u32, k));

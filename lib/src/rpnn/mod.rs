@@ -27,6 +27,7 @@ pub mod train;
 
 pub use model_dir::{CONFIG_FILE, ModelConfig, WEIGHTS_FILE, load_model, save_model};
 
+use crate::nn::amx::{self, Aligned, GatherTable, PackedBf16, matmul_bf16};
 use crate::nn::{Dense, bias_relu, bias_residual_relu, column_sums, relu_backward};
 use crate::rng::Pcg32;
 use rayon::prelude::*;
@@ -322,10 +323,15 @@ fn bias_of(layer: &Dense) -> &[f32] {
     layer.bias.as_deref().unwrap_or(&[])
 }
 
-/// The batch of one worker for `n` evaluations: the fewest chunks of at most [`BATCH`], of equal
-/// size (so that the workers' shares are even). It depends on `n` alone, not on the thread count.
+/// The batch of one worker for `n` evaluations: chunks of at most [`BATCH`] and of equal size, as
+/// few as that allows, rounded up to a multiple of 8 from 8 on (so that 2, 4 or 8 workers get even
+/// shares). It depends on `n` alone, never on the thread count, so results do not either.
 pub fn chunk_size(n: usize) -> usize {
-    n.div_ceil(n.div_ceil(BATCH).max(1)).max(1)
+    let mut chunks = n.div_ceil(BATCH).max(1);
+    if chunks >= 8 {
+        chunks = chunks.next_multiple_of(8);
+    }
+    n.div_ceil(chunks).max(1)
 }
 
 /// Runs `f` with this thread's workspace of [`BATCH`], kept between calls (allocating 22 MB per
@@ -334,9 +340,10 @@ fn with_workspace<R>(f: impl FnOnce(&mut Workspace) -> R) -> R {
     thread_local! {
         static WORKSPACE: std::cell::RefCell<Option<Workspace>> = const { std::cell::RefCell::new(None) };
     }
-    WORKSPACE.with(|cell| {
-        let mut slot = cell.borrow_mut();
-        f(slot.get_or_insert_with(|| Workspace::new(BATCH)))
+    WORKSPACE.with(|cell| match cell.try_borrow_mut() {
+        Ok(mut slot) => f(slot.get_or_insert_with(|| Workspace::new(BATCH))),
+        // Re-entered (a task of this thread waits on rayon and runs another): a fresh one.
+        Err(_) => f(&mut Workspace::new(BATCH)),
     })
 }
 
@@ -344,10 +351,15 @@ impl M34 {
     /// The mean squared error of the predictions of `x` (n × [`INPUTS`]) against `targets` (n),
     /// the reference's training loss, and its gradient, written to `grads` (overwritten).
     pub fn mse_gradient(&self, x: &[f32], targets: &[f32], grads: &mut M34) -> f64 {
-        self.loss_gradient(x, targets, &|y, t| {
-            let e = y - t;
-            (e * e, 2.0 * e)
-        }, grads)
+        self.loss_gradient(
+            x,
+            targets,
+            &|y, t| {
+                let e = y - t;
+                (e * e, 2.0 * e)
+            },
+            grads,
+        )
     }
 
     /// The mean of `loss(y, t)` over the predictions `y` of `x` (n × [`INPUTS`]) and `targets` (n),
@@ -403,6 +415,159 @@ impl M34 {
             });
         }
         partial.iter().map(|(l, _)| l).sum::<f64>() / n as f64
+    }
+}
+
+/// m34's forward pass for inference with the encoder's and the level block's products in bf16 on
+/// Intel AMX ([`crate::nn::amx`]): bf16 inputs to every product, f32 sums, the residual state h
+/// and the decoder in f32. The only error beyond the f32 pass's is the rounding of the products'
+/// inputs to bf16 (relative 2⁻⁹ each); `bench-rpnn` reports how far the outputs move. Built by
+/// [`M34Bf16::new`], which packs the weights once, and `None` where AMX is not available.
+pub struct M34Bf16<'a> {
+    model: &'a M34,
+    /// W1 and W2 (60 × 60, padded to 64 × 64), [A; P] (960 × 480, so that u_l·A + h_{l−1}·P is
+    /// one product over [u_l, h_{l−1}]) and Q (480 × 480).
+    w1: PackedBf16,
+    w2: PackedBf16,
+    ap: PackedBf16,
+    q: PackedBf16,
+}
+
+/// Octant inputs and encoder activations per row of 64 (60 used) in the bf16 pass.
+const ROW64: usize = 64;
+
+impl<'a> M34Bf16<'a> {
+    /// The packed weights of `model`, or `None` where [`crate::nn::amx::available`] is false.
+    pub fn new(model: &'a M34) -> Option<Self> {
+        if !amx::available() {
+            return None;
+        }
+        let pack = |layers: &[&Dense], k: usize| {
+            let mut packed = PackedBf16::zeros(k, layers[0].outputs);
+            let mut row = 0;
+            for layer in layers {
+                packed.set(row, &layer.weight, layer.inputs, layer.outputs);
+                row += layer.inputs;
+            }
+            packed
+        };
+        Some(M34Bf16 {
+            model,
+            w1: pack(&[&model.w1], OCTANT),
+            w2: pack(&[&model.w2], OCTANT),
+            ap: pack(&[&model.a, &model.p], 2 * STATE),
+            q: pack(&[&model.q], STATE),
+        })
+    }
+
+    /// Evaluates `x.len() / INPUTS` stencils into `y`, in parallel chunks as [`M34::predict_into`].
+    pub fn predict_into(&self, x: &[f32], y: &mut [f32]) {
+        assert_eq!(x.len(), y.len() * INPUTS, "rpnn predict: input and output sizes differ");
+        thread_local! {
+            static WORKSPACE: std::cell::RefCell<Option<Bf16Workspace>> = const { std::cell::RefCell::new(None) };
+        }
+        let size = chunk_size(y.len());
+        x.par_chunks(size * INPUTS).zip(y.par_chunks_mut(size)).for_each(|(x, y)| {
+            WORKSPACE.with(|cell| match cell.try_borrow_mut() {
+                Ok(mut slot) => self.forward(x, y, slot.get_or_insert_with(Bf16Workspace::new)),
+                Err(_) => self.forward(x, y, &mut Bf16Workspace::new()),
+            })
+        });
+    }
+
+    /// [`M34::forward`] in bf16 for `y.len()` ≤ [`BATCH`] stencils.
+    fn forward(&self, x: &[f32], y: &mut [f32], ws: &mut Bf16Workspace) {
+        let batch = y.len();
+        assert!(batch <= BATCH && x.len() >= batch * INPUTS, "rpnn bf16 forward: buffers too short");
+        // The products run on whole 32-row tiles; rows past the batch hold stale, finite values
+        // whose outputs are never read.
+        let padded = batch.next_multiple_of(32);
+        let rows = padded * OCTANTS;
+        let m = self.model;
+        let Bf16Workspace { gather, xs, c, h1, uh, af, a, hq, h, r1, r2, o } = ws;
+        let h = &mut h[..padded * STATE];
+        for level in 0..LEVELS {
+            let mult = level_multiplier(level);
+            let xs16 = xs.as_mut_slice();
+            for b in 0..batch {
+                let slice = &x[b * INPUTS + level * LEVEL_VALUES..][..LEVEL_VALUES];
+                if b + 1 < batch {
+                    amx::prefetch(&x[(b + 1) * INPUTS + level * LEVEL_VALUES..][..LEVEL_VALUES]);
+                }
+                amx::gather_bf16(gather, slice, mult, &mut xs16[b * OCTANTS * ROW64..][..OCTANTS * ROW64]);
+            }
+            matmul_bf16(rows, ROW64, xs.as_slice(), ROW64, &self.w1, c.as_mut_slice(), ROW64, false);
+            amx::bias_relu_bf16(c.as_slice(), ROW64, bias_of(&m.w1), h1.as_mut_slice(), ROW64, rows);
+            matmul_bf16(rows, ROW64, h1.as_slice(), ROW64, &self.w2, c.as_mut_slice(), ROW64, false);
+            // u_l into the first half of each row of [u_l, h_{l−1}].
+            for b in 0..padded {
+                let src = &c.as_slice()[b * OCTANTS * ROW64..];
+                let dst = &mut uh.as_mut_slice()[b * 2 * STATE..];
+                amx::bias_relu_bf16(src, ROW64, bias_of(&m.w2), dst, OCTANT, OCTANTS);
+            }
+            // a = ReLU([u_l, h_{l−1}]·[A; P] + p) (h_{−1} = 0: only A at level 0).
+            let k = if level == 0 { STATE } else { 2 * STATE };
+            matmul_bf16(padded, k, uh.as_slice(), 2 * STATE, &self.ap, af.as_mut_slice(), STATE, false);
+            amx::bias_relu_bf16(af.as_slice(), STATE, bias_of(&m.p), a.as_mut_slice(), STATE, padded);
+            // h_l = ReLU(a·Q + q + h_{l−1}), kept in f32 and, as bf16, in the second half of the rows.
+            matmul_bf16(padded, STATE, a.as_slice(), STATE, &self.q, hq.as_mut_slice(), STATE, false);
+            let hu = &mut uh.as_mut_slice()[STATE..];
+            amx::residual_relu_bf16(hq.as_slice(), bias_of(&m.q), h, level > 0, hu, 2 * STATE);
+        }
+        // The decoder in f32, on the batch's rows.
+        let rows = batch * OCTANTS;
+        let h8 = &h[..rows * OCTANT];
+        let r1 = &mut r1[..rows * OCTANT];
+        m.d1.forward_linear(h8, rows, r1, false);
+        bias_relu(r1, bias_of(&m.d1));
+        let r2 = &mut r2[..rows * OCTANT];
+        m.d2.forward_linear(r1, rows, r2, false);
+        bias_relu(r2, bias_of(&m.d2));
+        let o = &mut o[..rows];
+        m.d3.forward_linear(r2, rows, o, false);
+        bias_relu(o, bias_of(&m.d3));
+        for (out, o) in y.iter_mut().zip(o.chunks_exact(OCTANTS)) {
+            *out = o.iter().sum();
+        }
+    }
+}
+
+/// Buffers of one worker of [`M34Bf16`], for [`BATCH`] stencils (rows of 64-byte-aligned tiles).
+struct Bf16Workspace {
+    /// The octant gather of one level slice into a stencil's 8 rows of 64.
+    gather: GatherTable,
+    xs: Aligned<u16>,
+    c: Aligned<f32>,
+    h1: Aligned<u16>,
+    /// Rows [u_l, h_{l−1}] of 960 bf16.
+    uh: Aligned<u16>,
+    af: Aligned<f32>,
+    a: Aligned<u16>,
+    hq: Aligned<f32>,
+    h: Vec<f32>,
+    r1: Vec<f32>,
+    r2: Vec<f32>,
+    o: Vec<f32>,
+}
+
+impl Bf16Workspace {
+    fn new() -> Self {
+        let table: Vec<Vec<usize>> = octant_table().iter().map(|row| row.to_vec()).collect();
+        let rows = BATCH * OCTANTS;
+        Bf16Workspace {
+            gather: GatherTable::new(&table, ROW64, LEVEL_VALUES),
+            xs: Aligned::zeros(rows * ROW64),
+            c: Aligned::zeros(rows * ROW64),
+            h1: Aligned::zeros(rows * ROW64),
+            uh: Aligned::zeros(BATCH * 2 * STATE),
+            af: Aligned::zeros(BATCH * STATE),
+            a: Aligned::zeros(BATCH * STATE),
+            hq: Aligned::zeros(BATCH * STATE),
+            h: vec![0.0; BATCH * STATE],
+            r1: vec![0.0; BATCH * STATE],
+            r2: vec![0.0; BATCH * STATE],
+            o: vec![0.0; rows],
+        }
     }
 }
 

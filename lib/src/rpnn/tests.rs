@@ -233,3 +233,57 @@ fn mse_gradient_splits_batches_and_matches_one_backward_pass() {
         }
     }
 }
+
+/// The gradient and the predictions are bit-identical on 1, 2 and 3 threads: the chunks depend on
+/// the batch size alone and their gradients are summed in chunk order.
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    let model = random_model(14, 0.08);
+    let n = 2 * BATCH + 77; // three chunks
+    let x = random_stencils(15, n);
+    let mut rng = Pcg32::new(16, 0);
+    let targets: Vec<f32> = (0..n).map(|_| rng.range(0.0, 2.0) as f32).collect();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let mut grads = M34::zeros();
+            let loss = model.mse_gradient(&x, &targets, &mut grads);
+            (loss, grads, model.predict(&x))
+        })
+    };
+    let one = run(1);
+    for threads in [2, 3] {
+        let other = run(threads);
+        assert_eq!(one.0.to_bits(), other.0.to_bits(), "loss on {threads} threads");
+        assert!(one.1 == other.1, "gradient on {threads} threads");
+        assert!(one.2 == other.2, "predictions on {threads} threads");
+    }
+}
+
+/// The bf16 pass on AMX (where the machine has it) stays within bf16's rounding of the f32 pass:
+/// every product's inputs rounded to 8 significant bits, the sums and the residual state in f32.
+#[test]
+fn bf16_pass_follows_the_f32_pass() {
+    let model = random_model(17, 0.08);
+    let Some(fast) = M34Bf16::new(&model) else {
+        eprintln!("skipped: no AMX-BF16 on this machine");
+        return;
+    };
+    let n = BATCH + 45; // a full chunk and a padded one
+    let x = random_stencils(18, n);
+    let want = model.predict(&x);
+    let mut got = vec![0f32; n];
+    fast.predict_into(&x, &mut got);
+    let scale = want.iter().fold(0f32, |m, v| m.max(v.abs())) as f64;
+    let diff: Vec<f64> = want.iter().zip(&got).map(|(a, b)| (*a as f64 - *b as f64).abs()).collect();
+    let max = diff.iter().fold(0f64, |m, &d| m.max(d));
+    let rms = (diff.iter().map(|d| d * d).sum::<f64>() / n as f64).sqrt();
+    eprintln!("bf16 against f32: max {max:.3e}, RMS {rms:.3e}, outputs up to {scale:.3}");
+    assert!(scale > 0.1, "the outputs should be active for the comparison to mean something");
+    assert!(max <= 1e-2 * scale && rms <= 3e-3 * scale, "bf16 differs from f32: max {max}, RMS {rms} of {scale}");
+    // Thread-independent like the f32 pass.
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let mut one = vec![0f32; n];
+    pool.install(|| fast.predict_into(&x, &mut one));
+    assert!(one == got, "bf16 predictions depend on the thread count");
+}

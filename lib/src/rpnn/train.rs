@@ -107,7 +107,10 @@ fn srgb_encode(x: f64) -> (f64, f64) {
 pub enum Schedule {
     Constant,
     /// From the rate at epoch 0 to `floor` at `epochs`, half a cosine, per step; `floor` after.
-    Cosine { epochs: usize, floor: f64 },
+    Cosine {
+        epochs: usize,
+        floor: f64,
+    },
 }
 
 impl Schedule {
@@ -309,8 +312,7 @@ pub fn train(
     if train_samples == 0 {
         return Err(Error::invalid("no training samples (every volume validates?)"));
     }
-    let validation_samples: usize =
-        validation_volumes.iter().map(|&v| data.volumes[v].voxels.len() * CHANNELS).sum();
+    let validation_samples: usize = validation_volumes.iter().map(|&v| data.volumes[v].voxels.len() * CHANNELS).sum();
     let eval_train = eval_subset(data, &train_volumes, options.eval_voxels);
     let validation_voxels: Vec<usize> =
         validation_volumes.iter().flat_map(|&v| data.volumes[v].voxels.clone()).collect();
