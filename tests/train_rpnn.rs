@@ -158,6 +158,47 @@ fn bad_input_fails_cleanly() {
     );
 }
 
+/// A memory budget smaller than the set's stencil sources: each epoch goes through windows of
+/// volumes that fit (here one volume each), rebuilding the sources it drops, and the run is still
+/// reproducible; the log reports the windows, the sources built and the peak memory.
+#[test]
+fn a_small_memory_budget_trains_window_by_window() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |out: &Path| {
+        run_ok(
+            EXE,
+            &[
+                "--data",
+                s(set()),
+                "--validation-fraction",
+                "0",
+                "--epochs",
+                "2",
+                "--batch-size",
+                "8",
+                "--memory-budget-mib",
+                "1",
+                "--quiet",
+                "-o",
+                s(out),
+            ],
+        );
+    };
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    run(&a);
+    run(&b);
+    let lines = log_lines(&a);
+    let sources_mb = lines[0]["data"]["stencil_sources_mb"].as_f64().unwrap();
+    assert!(sources_mb > 1.0, "the tiny set's sources ({sources_mb} MB) should exceed the 1 MiB budget");
+    for e in lines.iter().filter(|l| l["event"] == "epoch") {
+        assert_eq!(e["windows"], 2, "one window per volume: {e}");
+        assert!(e["sources_built"].as_u64().unwrap() >= 1, "{e}");
+        assert!(e["peak_rss_mib"].as_f64().unwrap() > 0.0);
+    }
+    let weights = |m: &Path| std::fs::read(m.join(rpnn::WEIGHTS_FILE)).unwrap();
+    assert!(weights(&a) == weights(&b), "windowed training is not reproducible");
+}
+
 /// `--resume` (issue 11 item 2): 2 epochs then 2 more give bit for bit the weights, optimiser
 /// state and best model of 4 epochs in one run, with the cosine schedule and the sRGB loss; a
 /// resume on other data, with other settings or of a folder that is no training run is refused.
