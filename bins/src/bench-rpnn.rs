@@ -307,13 +307,7 @@ fn main() -> ExitCode {
                 loss = trained.mse_gradient(&tx, &targets, &mut grads);
                 let g = t.elapsed().as_secs_f64();
                 let t = Instant::now();
-                adam.step_segments(
-                    trained
-                        .tensors_mut()
-                        .into_iter()
-                        .map(|(_, _, p)| p)
-                        .zip(grads.tensors().into_iter().map(|(_, _, g)| g)),
-                );
+                trained.adam_step(&mut adam, &grads);
                 grad_s = grad_s.min(g);
                 adam_s = adam_s.min(t.elapsed().as_secs_f64());
             });

@@ -47,17 +47,7 @@ impl Dense {
 
     /// Accumulates dW += xᵀ·dy and db += Σ dy (if given).
     pub fn backward_weights(&self, x: &[f32], dy: &[f32], batch: usize, dw: &mut [f32], db: Option<&mut [f32]>) {
-        let (inputs, outputs) = (self.inputs, self.outputs);
-        assert_eq!(dw.len(), inputs * outputs, "dense: dw has the wrong size");
-        assert!(x.len() >= batch * inputs, "dense: x too short");
-        assert!(dy.len() >= batch * outputs, "dense: dy too short");
-        if batch == 0 {
-            return;
-        }
-        matmul(inputs, outputs, batch, dw, outputs, true, x, 1, inputs, dy, outputs, 1);
-        if let Some(db) = db {
-            column_sums(dy, batch, db);
-        }
+        weight_gradient(self.inputs, self.outputs, x, dy, batch, dw, db);
     }
 
     /// dx (batch × inputs) = dy · Wᵀ, or dx += dy · Wᵀ with `accumulate`.
@@ -116,22 +106,37 @@ pub fn backward_raw(
     db: Option<&mut [f32]>,
 ) {
     assert_eq!(weight.len(), inputs * outputs, "dense: weight has the wrong size");
+    weight_gradient(inputs, outputs, x, dy, batch, dw, db);
+    if batch == 0 {
+        return;
+    }
+    if let Some(dx) = dx {
+        assert!(dx.len() >= batch * inputs, "dense: dx too short");
+        // dx (batch × inputs) = dy (batch × outputs) · Wᵀ (outputs × inputs)
+        matmul(batch, inputs, outputs, dx, inputs, false, dy, outputs, 1, weight, 1, outputs);
+    }
+}
+
+/// dW (inputs × outputs) += xᵀ (inputs × batch) · dy (batch × outputs), and db += Σ dy if given.
+fn weight_gradient(
+    inputs: usize,
+    outputs: usize,
+    x: &[f32],
+    dy: &[f32],
+    batch: usize,
+    dw: &mut [f32],
+    db: Option<&mut [f32]>,
+) {
     assert_eq!(dw.len(), inputs * outputs, "dense: dw has the wrong size");
     assert!(x.len() >= batch * inputs, "dense: x too short");
     assert!(dy.len() >= batch * outputs, "dense: dy too short");
     if batch == 0 {
         return;
     }
-    // dW (inputs × outputs) += xᵀ (inputs × batch) · dy (batch × outputs)
     matmul(inputs, outputs, batch, dw, outputs, true, x, 1, inputs, dy, outputs, 1);
     if let Some(db) = db {
         assert_eq!(db.len(), outputs, "dense: db has the wrong size");
         column_sums(dy, batch, db);
-    }
-    if let Some(dx) = dx {
-        assert!(dx.len() >= batch * inputs, "dense: dx too short");
-        // dx (batch × inputs) = dy (batch × outputs) · Wᵀ (outputs × inputs)
-        matmul(batch, inputs, outputs, dx, inputs, false, dy, outputs, 1, weight, 1, outputs);
     }
 }
 

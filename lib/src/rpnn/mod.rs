@@ -162,6 +162,14 @@ impl M34 {
         out
     }
 
+    /// One Adam step on every weight with the gradient `grads`, the tensors in [`TENSOR_NAMES`]
+    /// order (the optimiser's state layout).
+    pub fn adam_step(&mut self, adam: &mut crate::nn::adam::Adam, grads: &M34) {
+        adam.step_segments(
+            self.tensors_mut().into_iter().map(|(_, _, p)| p).zip(grads.tensors().into_iter().map(|(_, _, g)| g)),
+        );
+    }
+
     pub fn parameter_count(&self) -> usize {
         self.layers().iter().map(|l| l.parameter_count()).sum()
     }

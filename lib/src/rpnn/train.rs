@@ -381,13 +381,7 @@ pub fn train(
                     rates[0] = adam.learning_rate;
                 }
                 rates[1] = adam.learning_rate;
-                adam.step_segments(
-                    model
-                        .tensors_mut()
-                        .into_iter()
-                        .map(|(_, _, p)| p)
-                        .zip(grads.tensors().into_iter().map(|(_, _, g)| g)),
-                );
+                model.adam_step(&mut adam, &grads);
                 loss_sum += batch_loss * b as f64;
                 done += b;
                 epoch_steps += 1;
