@@ -10,7 +10,7 @@ mod common;
 use common::{assert_fails_cleanly, run_ok, run_tool};
 use printvol::io::npy::write_array;
 use printvol::metrics::color::{delta_e2000_linear_rgb, linear_to_srgb};
-use printvol::picture::{Rgb8, write_png};
+use printvol::io::png::{Rgb8, write_png};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 

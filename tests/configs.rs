@@ -13,7 +13,7 @@ use common::{repo_root, run_ok};
 use printvol::io::discrete::write_discrete_volume;
 use printvol::io::npy::{read_array, read_array_shaped};
 use printvol::materials::{AIR, BLACK, CYAN, MAGENTA, WHITE, YELLOW};
-use printvol::picture::read_png;
+use printvol::io::png::read_png;
 use printvol::volume::{PRINTER_VOXEL_MM_XYZ, Volume};
 use serde_json::Value;
 use std::path::{Path, PathBuf};

@@ -7,7 +7,7 @@ use common::{assert_fails_cleanly, golden_dir, repo_root, run_ok, run_tool, upda
 use printvol::io::npy::write_array;
 use printvol::metrics::color::{delta_e2000, linear_rgb_to_lab};
 use printvol::metrics::flip::flip_ldr;
-use printvol::picture::{Rgb8, read_png, write_png};
+use printvol::io::png::{Rgb8, read_png, write_png};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 

@@ -9,7 +9,7 @@ use printvol::materials::{AIR, BLACK, CYAN, MAGENTA, TRANSPARENT, WHITE, YELLOW}
 use printvol::picture::charts::{PANEL_GAP, PANEL_HEIGHT, PANEL_LABEL_ROOM, PANEL_WIDTH, colour_bar_canvas};
 use printvol::picture::colormap::viridis;
 use printvol::picture::font::text_width;
-use printvol::picture::{Rgb8, read_png, write_png};
+use printvol::io::png::{Rgb8, read_png, write_png};
 use printvol::volume::{PRINTER_VOXEL_MM_XYZ, Volume};
 use std::path::Path;
 

@@ -5,7 +5,7 @@ mod common;
 
 use common::{assert_fails_cleanly, golden_dir, repo_root, run_ok, run_tool, update_golden};
 use printvol::io::npy::{read_array, write_array};
-use printvol::picture::{Rgb8, write_png};
+use printvol::io::png::{Rgb8, write_png};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 

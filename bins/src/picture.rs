@@ -4,7 +4,7 @@ use clap::{Parser, Subcommand};
 use printvol::log::run_tool;
 use printvol::picture::charts::{self, FieldSelection};
 use printvol::picture::view::{self, Side};
-use printvol::picture::write_png;
+use printvol::io::png::write_png;
 use std::path::PathBuf;
 
 #[derive(Parser)]

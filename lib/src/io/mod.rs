@@ -5,4 +5,5 @@ pub mod atomic;
 pub mod discrete;
 pub mod json;
 pub mod npy;
+pub mod png;
 pub mod tensors;

@@ -1,7 +1,7 @@
 //! LDR-FLIP (Andersson et al. 2020) through NVIDIA's own C++ implementation (crate `nv-flip`),
 //! on the 8-bit sRGB images as `flip-evaluator` reads PNGs.
 
-use crate::picture::png::Rgb8;
+use crate::io::png::Rgb8;
 
 /// flip-evaluator's default: 0.7 m from a 0.7 m wide 3840-pixel monitor, ≈ 67.02 pixels per degree.
 pub const PIXELS_PER_DEGREE: f32 = nv_flip::DEFAULT_PIXELS_PER_DEGREE;

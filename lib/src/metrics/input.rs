@@ -4,7 +4,7 @@
 use crate::io::npy::read_array;
 use crate::metrics::color::srgb_to_linear;
 use crate::metrics::layout::Layout;
-use crate::picture::png::{Rgb8, read_png};
+use crate::io::png::{Rgb8, read_png};
 use crate::{Error, Result};
 use std::path::{Path, PathBuf};
 

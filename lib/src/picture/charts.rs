@@ -4,7 +4,7 @@
 use super::colormap::{INK, LINE, PAPER, RED, viridis};
 use super::font::{GLYPH_HEIGHT, LINE_HEIGHT, draw_text, text_width};
 use super::plot::{Axes, draw_line, format_number, nice_ticks, padded_range};
-use super::png::Rgb8;
+use crate::io::png::Rgb8;
 use super::view::{Projection, check_index, check_pixel_mm, field_slice, to_square_pixels, voxel_size_along};
 use crate::io::json::read_json;
 use crate::metrics::input::load_pair;
@@ -321,7 +321,7 @@ pub fn panel_of_files(labels: &[String], images: &[std::path::PathBuf]) -> Resul
     let items = labels
         .iter()
         .zip(images)
-        .map(|(l, p)| Ok((l.clone(), super::png::read_png(p)?)))
+        .map(|(l, p)| Ok((l.clone(), crate::io::png::read_png(p)?)))
         .collect::<Result<Vec<_>>>()?;
     Ok(panel(&items))
 }

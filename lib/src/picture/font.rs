@@ -1,7 +1,7 @@
 //! A 5 × 7 pixel font (printable ASCII and the few Greek and math signs the plots need), drawn at
 //! an integer scale. Our own so that text needs no system font library.
 
-use super::png::Rgb8;
+use crate::io::png::Rgb8;
 
 /// Rows top to bottom, 7 above the baseline and 2 for descenders; bit 4 is the leftmost column.
 type Glyph = [u8; 9];

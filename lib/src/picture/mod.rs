@@ -11,7 +11,5 @@ pub mod charts;
 pub mod colormap;
 pub mod font;
 pub mod plot;
-pub mod png;
 pub mod view;
 
-pub use png::{Rgb8, read_png, write_png};

@@ -3,7 +3,7 @@
 
 use super::colormap::{GRID, INK};
 use super::font::{GLYPH_HEIGHT, draw_text, text_width};
-use super::png::Rgb8;
+use crate::io::png::Rgb8;
 
 /// Room around the plot area inside one panel, in pixels.
 pub const MARGIN_LEFT: i64 = 64;

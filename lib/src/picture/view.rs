@@ -3,7 +3,7 @@
 //! pixels.
 
 use super::colormap::{GREY, material_colour};
-use super::png::Rgb8;
+use crate::io::png::Rgb8;
 use crate::io::npy::read_array_shaped;
 use crate::metrics::color::linear_to_srgb8;
 use crate::volume::Volume;
