@@ -10,7 +10,6 @@
 mod common;
 
 use common::{repo_root, run_ok};
-use printvol::io::discrete::write_discrete_volume;
 use printvol::io::npy::{read_array, read_array_shaped};
 use printvol::materials::{AIR, BLACK, CYAN, MAGENTA, WHITE, YELLOW};
 use printvol::io::png::read_png;
@@ -275,7 +274,7 @@ fn all_four_configs_at_draft_quality_and_their_settings() {
     let root = repo_root();
     let scratch = Scratch::new(&root);
     let start = Instant::now();
-    write_discrete_volume(&scratch.volume_file(), &tiny_volume()).unwrap();
+    tiny_volume().save(&scratch.volume_file(), None).unwrap();
     let draft: Vec<&str> = ["-j2"].into_iter().chain(TARGETS).chain(["QUALITY=draft"]).collect();
 
     // All four configs, in parallel where make can.

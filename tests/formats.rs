@@ -1,5 +1,5 @@
 //! Tests of the volume formats (`*_discrete_volume.gz`, `.npy` + sidecar), the `.npy` array
-//! reader and writers, and the materials files (pipeline.md §1–2).
+//! reader and writers, and the materials files (docs/pipeline.md §2–3).
 //!
 //! Expected bytes and values are built here independently of the library's encoders: the discrete
 //! format by hand with `to_le_bytes`, gzip with `flate2` directly, `.npy` headers by parsing the
@@ -191,7 +191,7 @@ fn discrete_volume_reads_hand_built_bytes() {
         }
     }
     // The same through the format's own reader.
-    assert_eq!(read_discrete_volume(&path).unwrap(), v);
+    assert_eq!(read_discrete_volume(&path).map(|(h, l)| Volume::from_discrete(h, l)).unwrap(), v);
 }
 
 #[test]
@@ -209,12 +209,12 @@ fn discrete_volume_round_trip_is_byte_exact_and_deterministic() {
     let v = Volume::load(&input).unwrap();
     assert_eq!(v.shape, [rz, ry, rx]);
     assert_eq!(v.bbox_min_xyz[1].to_bits(), (-0.0f64).to_bits(), "the sign of -0.0 survives");
-    assert_eq!(encode(&v), raw, "encode reproduces the decompressed bytes");
+    assert_eq!(encode(&v.discrete_header(), &v.labels), raw, "encode reproduces the decompressed bytes");
 
     let out1 = dir.path().join("out1_discrete_volume.gz");
     let out2 = dir.path().join("out2_discrete_volume.gz");
     v.save(&out1, None).unwrap();
-    write_discrete_volume(&out2, &v).unwrap();
+    write_discrete_volume(&out2, &v.discrete_header(), &v.labels).unwrap();
     let gz1 = read_file(&out1);
     let gz2 = read_file(&out2);
     assert_eq!(gunzip(&gz1), raw, "read then write reproduces the decompressed bytes exactly");
@@ -267,7 +267,7 @@ fn discrete_volume_golden_file() {
     assert_eq!(v.bbox_min_xyz, min);
     assert_eq!(v.bbox_max_xyz, max);
     assert_eq!(v.get(3, 2, 4), label_formula(3, 2, 4));
-    assert_eq!(encode(&v), raw);
+    assert_eq!(encode(&v.discrete_header(), &v.labels), raw);
     let dir = tempfile::tempdir().unwrap();
     let again = dir.path().join("again_discrete_volume.gz");
     v.save(&again, None).unwrap();
@@ -534,7 +534,7 @@ fn failing_writes_leave_nothing_behind() {
     assert!(!missing.exists(), "the missing folder must not be created");
     let gz = missing.join("v_discrete_volume.gz");
     let v = Volume::filled([2, 2, 2], 4, VOXEL_XYZ);
-    expect_err(write_discrete_volume(&gz, &v), &gz, &["output folder does not exist"]);
+    expect_err(write_discrete_volume(&gz, &v.discrete_header(), &v.labels), &gz, &["output folder does not exist"]);
     expect_err(v.save(&missing.join("v.npy"), None), &missing.join("v.npy"), &["output folder does not exist"]);
     assert!(NpyBlockWriter::create(&missing.join("b.npy"), &[4]).is_err());
     assert!(!missing.exists());
@@ -543,12 +543,12 @@ fn failing_writes_leave_nothing_behind() {
     let mut bad = Volume::filled([2, 2, 2], 4, VOXEL_XYZ);
     bad.labels.pop();
     let out = dir.path().join("bad_discrete_volume.gz");
-    expect_err(write_discrete_volume(&out, &bad), &out, &["cannot be stored"]);
+    expect_err(write_discrete_volume(&out, &bad.discrete_header(), &bad.labels), &out, &["cannot be stored"]);
     assert_nothing_left(&out);
     let mut empty = Volume::filled([1, 1, 1], 4, VOXEL_XYZ);
     empty.shape = [0, 1, 1];
     empty.labels.clear();
-    expect_err(write_discrete_volume(&out, &empty), &out, &["cannot be stored"]);
+    expect_err(write_discrete_volume(&out, &empty.discrete_header(), &empty.labels), &out, &["cannot be stored"]);
     assert_nothing_left(&out);
 
     // A failed write does not touch an existing destination.
@@ -573,7 +573,7 @@ fn written_files_have_ordinary_permissions() {
     let npy = dir.path().join("a.npy");
     write_array(&npy, &[2], &[1u8, 2]).unwrap();
     let gz = dir.path().join("a_discrete_volume.gz");
-    write_discrete_volume(&gz, &Volume::filled([1, 1, 2], 4, VOXEL_XYZ)).unwrap();
+    Volume::filled([1, 1, 2], 4, VOXEL_XYZ).save(&gz, None).unwrap();
     let blocks = dir.path().join("b.npy");
     NpyBlockWriter::create(&blocks, &[3]).unwrap().finish().unwrap();
     for path in [&npy, &gz, &blocks] {

@@ -417,7 +417,7 @@ fn bad_input_fails_cleanly_and_writes_nothing() {
 /// Config C: stencils from three trained representation networks. Level-0 cells are voxel centres,
 /// so they must equal `train-repnet query` at those voxels (another code path, through the
 /// command line, with cells outside clamped to the edge voxels, as Config B clamps); every level must
-/// equal the library's query at the cell centres computed here from rpnn-reference.md §2.2.
+/// equal the library's query at the cell centres computed here from docs/rpnn.md §2.2.
 #[test]
 fn repnet_stencils_query_the_networks_at_the_cell_centres() {
     let dir = tempfile::tempdir().unwrap();
@@ -513,7 +513,7 @@ fn repnet_stencils_query_the_networks_at_the_cell_centres() {
 
     // The command line queries each distinct centre once (RepnetStencils::prepare); per voxel,
     // without that table, the library must give the same stencils.
-    let direct = printvol::stencil::RepnetStencils::load(&models, shape).unwrap();
+    let direct = printvol::repnet::RepnetStencils::load(&models, shape).unwrap();
     for (i, &p) in centres.iter().enumerate() {
         let mut want = vec![0f32; per_voxel];
         printvol::stencil::StencilSource::fill(&direct, p, &mut want);

@@ -3,7 +3,8 @@
 use clap::{Parser, ValueEnum};
 use printvol::log::{Log, run_tool};
 use printvol::materials::Materials;
-use printvol::stencil::{self, BoxStencils, GaussStencils, RepnetStencils, StencilFiles, StencilSource};
+use printvol::repnet::RepnetStencils;
+use printvol::stencil::{self, BoxStencils, GaussStencils, StencilFiles, StencilSource};
 use printvol::volume::Volume;
 use printvol::{Error, Result};
 use serde_json::json;
@@ -22,7 +23,7 @@ enum Source {
 }
 
 /// Builds, for each surface voxel and colour channel, the 9-level stencil of 9 × 3 × 6 cells
-/// (z, y, x) × (σs, σa) of the appearance network (Rittig et al. 2021; rpnn-reference.md §2.2):
+/// (z, y, x) × (σs, σa) of the appearance network (Rittig et al. 2021; docs/rpnn.md §2.2):
 /// level l has cells of k = 2^l voxels, starting at c − floor(P·k/2) on an axis of P cells.
 /// The positions are material surface voxels (surface-voxels), used as the centres directly
 /// (the reference's search for the first material voxel inside the surface is not needed).

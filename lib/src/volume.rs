@@ -1,13 +1,15 @@
 //! The labelled voxel volume: uint8 material labels in C order (z, y, x) with an anisotropic
 //! voxel size in millimetres.
 
-use crate::io::{discrete, json, npy};
+use crate::io::discrete::{self, DiscreteHeader};
+use crate::io::{json, npy};
 use crate::materials::{AIR, Materials};
+use crate::vdb::LabelGrid;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// Printer voxel size of a Stratasys J750-class printer, (x, y, z) in mm (pipeline.md §1).
+/// Printer voxel size of a Stratasys J750-class printer, (x, y, z) in mm (docs/pipeline.md §1).
 pub const PRINTER_VOXEL_MM_XYZ: [f64; 3] = [25.4 / 600.0, 25.4 / 300.0, 0.027];
 
 #[derive(Debug, Clone, PartialEq)]
@@ -94,13 +96,34 @@ impl Volume {
         self.labels.iter().filter(|&&l| l != AIR).count()
     }
 
+    /// The volume as a discrete-volume file describes it.
+    pub fn from_discrete(header: DiscreteHeader, labels: Vec<u8>) -> Self {
+        let DiscreteHeader { shape, bbox_min_xyz, bbox_max_xyz } = header;
+        Volume { shape, labels, bbox_min_xyz, bbox_max_xyz }
+    }
+
+    /// The header of this volume's discrete-volume file.
+    pub fn discrete_header(&self) -> DiscreteHeader {
+        DiscreteHeader { shape: self.shape, bbox_min_xyz: self.bbox_min_xyz, bbox_max_xyz: self.bbox_max_xyz }
+    }
+
+    /// The volume of an OpenVDB label grid: its box starts at the grid's first voxel.
+    pub fn from_label_grid(grid: LabelGrid) -> Self {
+        let mut volume = Volume::new(grid.shape, grid.labels, grid.voxel_size_xyz);
+        for a in 0..3 {
+            volume.bbox_min_xyz[a] = grid.bbox_min_xyz[a];
+            volume.bbox_max_xyz[a] = grid.bbox_min_xyz[a] + grid.shape[2 - a] as f64 * grid.voxel_size_xyz[a];
+        }
+        volume
+    }
+
     /// Loads a volume by its extension: `*.gz` (discrete volume), `*.npy` with its sidecar, or `*.vdb`
     /// (a label or float grid, read through vdb-rs).
     pub fn load(path: &Path) -> Result<Self> {
         match extension_of(path).as_str() {
-            "gz" => discrete::read_discrete_volume(path),
+            "gz" => discrete::read_discrete_volume(path).map(|(header, labels)| Self::from_discrete(header, labels)),
             "npy" => load_npy(path),
-            "vdb" => crate::vdb::load_volume(path),
+            "vdb" => crate::vdb::read_label_grid(path).map(Self::from_label_grid),
             other => Err(Error::format(
                 path,
                 format!(
@@ -120,7 +143,7 @@ impl Volume {
     /// Saves by extension: `*.gz` (discrete volume) or `*.npy` plus its `.json` sidecar.
     pub fn save(&self, path: &Path, generator: Option<serde_json::Value>) -> Result<()> {
         match extension_of(path).as_str() {
-            "gz" => discrete::write_discrete_volume(path, self),
+            "gz" => discrete::write_discrete_volume(path, &self.discrete_header(), &self.labels),
             "npy" => {
                 npy::write_array(path, &self.shape, &self.labels)?;
                 let sidecar = Sidecar {

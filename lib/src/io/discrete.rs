@@ -5,7 +5,6 @@
 //! x fastest. Reading then writing reproduces the decompressed bytes exactly.
 
 use crate::io::atomic::write_atomically;
-use crate::volume::Volume;
 use crate::{Error, Result};
 use flate2::{Compression, GzBuilder, read::MultiGzDecoder};
 use std::io::{BufReader, Read, Write};
@@ -13,7 +12,18 @@ use std::path::Path;
 
 const HEADER_BYTES: usize = 3 * 4 + 6 * 8;
 
-pub fn read_discrete_volume(path: &Path) -> Result<Volume> {
+/// The header of a discrete volume, in array terms.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DiscreteHeader {
+    /// Array shape (z, y, x): the header's (res_x, res_y, res_z) reversed.
+    pub shape: [usize; 3],
+    /// Bounding box corners in mm, (x, y, z).
+    pub bbox_min_xyz: [f64; 3],
+    pub bbox_max_xyz: [f64; 3],
+}
+
+/// Reads the header and the labels (z slowest, x fastest) of a discrete volume.
+pub fn read_discrete_volume(path: &Path) -> Result<(DiscreteHeader, Vec<u8>)> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let mut bytes = Vec::new();
     MultiGzDecoder::new(BufReader::with_capacity(1 << 20, file)).read_to_end(&mut bytes).map_err(|e| {
@@ -25,7 +35,7 @@ pub fn read_discrete_volume(path: &Path) -> Result<Volume> {
     decode(&bytes).map_err(|message| Error::format(path, message))
 }
 
-fn decode(bytes: &[u8]) -> std::result::Result<Volume, String> {
+fn decode(bytes: &[u8]) -> std::result::Result<(DiscreteHeader, Vec<u8>), String> {
     if bytes.len() < HEADER_BYTES {
         return Err(format!("truncated header: {} bytes, the header alone needs {HEADER_BYTES}", bytes.len()));
     }
@@ -53,34 +63,35 @@ fn decode(bytes: &[u8]) -> std::result::Result<Volume, String> {
         ));
     }
     let shape = [res_xyz[2] as usize, res_xyz[1] as usize, res_xyz[0] as usize];
-    Ok(Volume { shape, labels: bytes[HEADER_BYTES..].to_vec(), bbox_min_xyz: min, bbox_max_xyz: max })
+    Ok((DiscreteHeader { shape, bbox_min_xyz: min, bbox_max_xyz: max }, bytes[HEADER_BYTES..].to_vec()))
 }
 
 /// The uncompressed bytes of a volume in the discrete format.
-pub fn encode(volume: &Volume) -> Vec<u8> {
-    let mut out = Vec::with_capacity(HEADER_BYTES + volume.labels.len());
-    for r in [volume.shape[2], volume.shape[1], volume.shape[0]] {
+pub fn encode(header: &DiscreteHeader, labels: &[u8]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(HEADER_BYTES + labels.len());
+    for r in [header.shape[2], header.shape[1], header.shape[0]] {
         out.extend_from_slice(&(r as i32).to_le_bytes());
     }
-    for v in volume.bbox_min_xyz.iter().chain(&volume.bbox_max_xyz) {
+    for v in header.bbox_min_xyz.iter().chain(&header.bbox_max_xyz) {
         out.extend_from_slice(&v.to_le_bytes());
     }
-    out.extend_from_slice(&volume.labels);
+    out.extend_from_slice(labels);
     out
 }
 
-/// Writes the volume gzip-compressed (no file name, mtime 0, so the output is deterministic).
-pub fn write_discrete_volume(path: &Path, volume: &Volume) -> Result<()> {
-    let fits = volume.shape.iter().try_fold(1usize, |n, &d| n.checked_mul(d)) == Some(volume.labels.len());
-    if !fits || volume.shape.iter().any(|&d| d == 0 || d > i32::MAX as usize) {
+/// Writes a volume gzip-compressed (no file name, mtime 0, so the output is deterministic).
+pub fn write_discrete_volume(path: &Path, header: &DiscreteHeader, labels: &[u8]) -> Result<()> {
+    let shape = header.shape;
+    let fits = shape.iter().try_fold(1usize, |n, &d| n.checked_mul(d)) == Some(labels.len());
+    if !fits || shape.iter().any(|&d| d == 0 || d > i32::MAX as usize) {
         return Err(Error::invalid(format!(
             "{}: shape {:?} with {} labels cannot be stored",
             path.display(),
-            volume.shape,
-            volume.labels.len()
+            shape,
+            labels.len()
         )));
     }
-    let bytes = encode(volume);
+    let bytes = encode(header, labels);
     write_atomically(path, |w| {
         let mut gz = GzBuilder::new().mtime(0).write(w, Compression::new(6));
         gz.write_all(&bytes)?;

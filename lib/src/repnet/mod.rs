@@ -12,9 +12,11 @@ pub mod data;
 pub mod model;
 pub mod network;
 pub mod sampling;
+pub mod stencils;
 pub mod train;
 
 pub use config::Config;
 pub use model::{Domain, Model};
 pub use sampling::{SamplePlan, stencil_region};
+pub use stencils::RepnetStencils;
 pub use train::{GridData, TrainOptions, TrainSummary, evaluate, evaluate_per_level, train};

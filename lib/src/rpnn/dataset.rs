@@ -24,9 +24,8 @@ use crate::materials::{CHANNELS, Materials};
 use crate::metrics::input::Inputs;
 use crate::metrics::{Options, compare};
 use crate::rng::splitmix64;
-use crate::stencil::{
-    BoxStencils, GaussStencils, RepnetStencils, StencilSource, VALUES_PER_VOXEL, compute_stencils, read_positions,
-};
+use crate::repnet::RepnetStencils;
+use crate::stencil::{BoxStencils, GaussStencils, StencilSource, VALUES_PER_VOXEL, compute_stencils, read_positions};
 use crate::volume::Volume;
 use crate::{Error, Result};
 use rayon::prelude::*;

@@ -1,12 +1,12 @@
-//! The appearance network's hierarchical stencils (Rittig et al. 2021; rpnn-reference.md §2,
-//! pipeline.md §3–4), in the thesis's three-file form.
+//! The appearance network's hierarchical stencils (Rittig et al. 2021; docs/rpnn.md §2,
+//! docs/pipeline.md §7), in the thesis's three-file form.
 //!
 //! For each surface voxel c = (z, y, x) and colour channel, 9 levels l = 0…8 with kernel k = 2^l;
 //! each level is a grid of 9 × 3 × 6 cells (z, y, x) of k × k × k voxels. On an axis with P cells
 //! the level starts at `start = c − floor(P·k/2)` and cell i covers voxels
 //! `[start + i·k, start + (i+1)·k)`. Each cell holds (σs, σa) of that channel. The positions are
 //! already *material* surface voxels (those of `surface-voxels`), so they are used as the stencil
-//! centre directly: the reference's inner-voxel search (rpnn-reference.md §6) is not needed.
+//! centre directly: the reference's inner-voxel search (docs/rpnn.md §2.5) is not needed.
 //!
 //! Sources of the cell values:
 //!
@@ -21,10 +21,11 @@
 //!   centre (the mean of the 2 × 2 × 2 voxels around it); at k = 1 the centre is a voxel centre
 //!   and the sample is that voxel. Centres outside the volume are clamped per axis to the nearest
 //!   edge voxel's centre (thesis §3.2), before interpolating;
-//! - [`RepnetStencils`] (Config C, `--source repnet`): the representation networks of the three
+//! - [`RepnetStencils`](crate::repnet::RepnetStencils) (Config C, `--source repnet`, in the
+//!   representation module, which depends on this one): the representation networks of the three
 //!   channels at the cells' centres with each level's attenuation (see its module).
 //!
-//! Files (pipeline.md §3, thesis Appendix A.2), written in this order, each atomically:
+//! Files (docs/pipeline.md §7, thesis Appendix A.2), written in this order, each atomically:
 //! `PREFIX_stencils.npy` float32 (N, 3 channels, 9 levels, 9, 3, 6, 2) with last axis (σs, σa),
 //! `PREFIX_positions.npy` int32 (N, 3) (z, y, x), and last `PREFIX_out_shape.npy` int64 (3,), the
 //! volume's shape (z, y, x).
@@ -32,12 +33,10 @@
 mod boxes;
 mod gauss;
 mod read;
-mod repnet;
 
 pub use boxes::BoxStencils;
 pub use gauss::GaussStencils;
 pub use read::StencilReader;
-pub use repnet::RepnetStencils;
 
 use crate::filters::pyramid::LEVELS;
 use crate::io::npy::{self, NpyBlockWriter};
@@ -68,7 +67,7 @@ pub fn kernel(level: usize) -> i64 {
     1 << level
 }
 
-/// First voxel of a level on one axis: c − floor(P·k/2) (rpnn-reference.md §2.2).
+/// First voxel of a level on one axis: c − floor(P·k/2) (docs/rpnn.md §2.2).
 pub fn level_start(centre: i64, cells: usize, level: usize) -> i64 {
     centre - (cells as i64 * kernel(level)).div_euclid(2)
 }
@@ -213,7 +212,7 @@ mod tests {
 
     #[test]
     fn level_extents_match_the_reference_table() {
-        // rpnn-reference.md §2.2: offsets of each level's extent relative to c.
+        // docs/rpnn.md §2.2: offsets of each level's extent relative to c.
         let table: [(i64, [i64; 3], [i64; 3]); 4] = [
             (1, [-4, -1, -3], [5, 2, 3]),
             (2, [-9, -3, -6], [9, 3, 6]),

@@ -1,22 +1,21 @@
 //! OpenVDB files: a writer of our own for `FloatGrid`s and `Vec3SGrid`s that OpenVDB 10 reads,
-//! and a reader (through vdb-rs) that brings a float or int32 label grid into a [`Volume`].
+//! and a reader (through vdb-rs) that brings a float or int32 label grid into a dense
+//! [`LabelGrid`], from which `Volume` builds itself.
 //!
-//! Conventions (pipeline.md §1): OpenVDB index coordinates are (x, y, z) = (array x, y, z) of a
+//! Conventions (docs/pipeline.md §1): OpenVDB index coordinates are (x, y, z) = (array x, y, z) of a
 //! C-order (z, y, x) array, and world = index · voxel size (+ translation, zero unless set), in mm.
 //! A voxel's world position is that of its index, i.e. of its (x, y, z)-minimum corner in the
-//! volume's own box (see [`reader::load_volume`] for the way back).
+//! volume's own box (see [`reader::read_label_grid`] for the way back).
 //!
 //! The writer produces the standard tree (root → 32³ internal → 16³ internal → 8³ leaf, "5-4-3"),
 //! active voxels only in leaves (no tiles), file format 224 as written by OpenVDB 10.0, and a
 //! `ScaleTranslateMap` transform (the map vdb-rs 0.6 and every OpenVDB read). Compression is zlib
 //! ("zip", the default) or none; OpenVDB's own default, Blosc, is not written.
-//!
-//! [`Volume`]: crate::volume::Volume
 
 pub mod reader;
 pub mod writer;
 
-pub use reader::{ScalarGrid, list_grids, load_volume, read_scalar_grid};
+pub use reader::{LabelGrid, ScalarGrid, list_grids, read_label_grid, read_scalar_grid};
 pub use writer::{VdbWriter, write_grids};
 
 use crate::{Error, Result};

@@ -1,4 +1,4 @@
-//! Reading float and int32 grids through vdb-rs 0.6, and a label grid into a [`Volume`].
+//! Reading float and int32 grids through vdb-rs 0.6, and a label grid into a dense [`LabelGrid`].
 //!
 //! vdb-rs 0.6.0 reads the tree, but it panics on any map but `ScaleTranslateMap` and
 //! `UniformScaleMap` (an anisotropic `ScaleMap`, the common case for printer voxels, included),
@@ -11,7 +11,6 @@
 
 use super::Transform;
 use crate::materials::AIR;
-use crate::volume::Volume;
 use crate::{Error, Result};
 use std::fs::File;
 use std::io::{BufReader, Read, Seek, SeekFrom};
@@ -110,7 +109,7 @@ fn expand(items: impl Iterator<Item = ([f32; 3], f64, f32)>, out: &mut Vec<([i32
 /// the volume's box starts at the corner's world position, world = index · voxel size +
 /// translation, so a volume written with `to-vdb` (dense labels, background air) comes back
 /// with the same box.
-pub fn load_volume(path: &Path) -> Result<Volume> {
+pub fn read_label_grid(path: &Path) -> Result<LabelGrid> {
     let grid = read_scalar_grid(path, None)?;
     let bad = |m: String| Error::format(path, format!("grid '{}': {m}", grid.name));
     if grid.voxels.is_empty() {
@@ -144,13 +143,18 @@ pub fn load_volume(path: &Path) -> Result<Volume> {
         let [x, y, z] = std::array::from_fn(|a| (p[a] as i64 - lo[a]) as usize);
         labels[(z * shape[1] + y) * shape[2] + x] = label as u8;
     }
-    let mut volume = Volume::new(shape, labels, voxel);
-    for a in 0..3 {
-        let min = grid.transform.translation_xyz[a] + lo[a] as f64 * voxel[a];
-        volume.bbox_min_xyz[a] = min;
-        volume.bbox_max_xyz[a] = min + dims[a] as f64 * voxel[a];
-    }
-    Ok(volume)
+    let bbox_min_xyz = std::array::from_fn(|a| grid.transform.translation_xyz[a] + lo[a] as f64 * voxel[a]);
+    Ok(LabelGrid { shape, labels, voxel_size_xyz: voxel, bbox_min_xyz })
+}
+
+/// A dense label grid read from an OpenVDB file: labels in C order (z, y, x), the grid's voxel size
+/// and the world position (x, y, z) in mm of its first voxel's corner.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelGrid {
+    pub shape: [usize; 3],
+    pub labels: Vec<u8>,
+    pub voxel_size_xyz: [f64; 3],
+    pub bbox_min_xyz: [f64; 3],
 }
 
 fn choose_grid(path: &Path, name: Option<&str>) -> Result<GridDescriptor> {

@@ -15,10 +15,10 @@
 //! queries each once: 9.6 times fewer network evaluations on sphere5mm9, 46 times on the slabs,
 //! with the same inputs to the network and so the same values.
 
-use super::{CELLS, PATCH, StencilSource, kernel, level_start, value_index};
+use super::Model;
+use crate::stencil::{CELLS, PATCH, StencilSource, kernel, level_start, value_index};
 use crate::filters::pyramid::LEVELS;
 use crate::materials::CHANNELS;
-use crate::repnet::Model;
 use crate::{Error, Result};
 use indicatif::ProgressBar;
 use rayon::prelude::*;
