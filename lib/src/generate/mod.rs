@@ -11,6 +11,7 @@ mod halftone;
 mod slabs;
 mod sphere;
 pub mod training;
+pub mod training_set;
 
 pub use slabs::{CheckerOptions, SlabOptions};
 pub use sphere::SphereOptions;

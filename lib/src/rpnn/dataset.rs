@@ -18,13 +18,13 @@
 
 use super::{INPUTS, M34};
 use crate::filters::pyramid::{Kernel, PyramidSettings, block_offset, build_pyramid, pyramid_shape};
-use crate::io::json::read_json;
+use crate::generate::training_set::{MANIFEST_FILE, TrainingManifest};
 use crate::io::npy::read_array_shaped;
 use crate::materials::{CHANNELS, Materials};
 use crate::metrics::input::Inputs;
 use crate::metrics::{Options, compare};
-use crate::rng::splitmix64;
 use crate::repnet::RepnetStencils;
+use crate::rng::splitmix64;
 use crate::stencil::{BoxStencils, GaussStencils, StencilSource, VALUES_PER_VOXEL, compute_stencils, read_positions};
 use crate::volume::Volume;
 use crate::{Error, Result};
@@ -64,46 +64,39 @@ pub fn read_set(dir: &Path) -> Result<SetFiles> {
     if !dir.is_dir() {
         return Err(Error::format(dir, "no such training-set folder (make one with make-training-set)"));
     }
-    let manifest_path = dir.join("manifest.json");
-    let manifest: serde_json::Value = read_json(&manifest_path)?;
-    let bad = |message: String| Error::format(&manifest_path, message);
-    let items = manifest["items"].as_array().ok_or_else(|| bad("no `items` list".into()))?;
-    if items.is_empty() {
-        return Err(bad("the training set has no items".into()));
+    let manifest = TrainingManifest::read(dir)?;
+    let manifest_path = dir.join(MANIFEST_FILE);
+    if manifest.items.is_empty() {
+        return Err(Error::format(&manifest_path, "the training set has no items"));
     }
-    let mut files = Vec::with_capacity(items.len());
-    for (i, item) in items.iter().enumerate() {
-        let field = |key: &str| {
-            item[key].as_str().map(str::to_string).ok_or_else(|| bad(format!("item {i} has no string `{key}`")))
-        };
-        let id = field("id")?;
-        let path = |key: &str| -> Result<PathBuf> {
-            let p = dir.join(field(key)?);
+    let mut files = Vec::with_capacity(manifest.items.len());
+    for item in &manifest.items {
+        let path = |key: &str, name: &str| -> Result<PathBuf> {
+            let p = dir.join(name);
             if !p.is_file() {
                 return Err(Error::format(
                     &p,
-                    format!("missing: field `{key}` of item {id:?} of {} lists it", manifest_path.display()),
+                    format!("missing: field `{key}` of item {:?} of {} lists it", item.id, manifest_path.display()),
                 ));
             }
             Ok(p)
         };
         files.push(ItemFiles {
-            volume: path("volume")?,
-            positions: path("positions")?,
-            appearance: path("appearance")?,
-            stderr: if item["stderr"].is_string() { Some(path("stderr")?) } else { None },
-            id,
+            volume: path("volume", &item.volume)?,
+            positions: path("positions", &item.positions)?,
+            appearance: path("appearance", &item.appearance)?,
+            stderr: match &item.stderr {
+                Some(name) => Some(path("stderr", name)?),
+                None => None,
+            },
+            id: item.id.clone(),
         });
     }
-    let materials = match manifest["materials"].as_str() {
-        None => None,
-        Some(m) if m.starts_with("thesis Table 3.1") => None,
-        Some(m) => {
-            let p = PathBuf::from(m);
-            Some(if p.is_file() { p } else { dir.join(m) })
-        }
-    };
-    Ok(SetFiles { dir: dir.to_path_buf(), seed: manifest["seed"].as_u64().unwrap_or(0), materials, items: files })
+    let materials = manifest.materials_file().map(|m| {
+        let p = PathBuf::from(m);
+        if p.is_file() { p } else { dir.join(m) }
+    });
+    Ok(SetFiles { dir: dir.to_path_buf(), seed: manifest.seed, materials, items: files })
 }
 
 /// Where a [`Dataset`]'s stencils come from.
