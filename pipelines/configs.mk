@@ -19,7 +19,7 @@ REPNET_BUDGET_full  := $(if $(filter sphere5mm9,$(VOLUME)),300,120)
 REPNET_BUDGET_draft := 5
 REPNET_BUDGET ?= $(REPNET_BUDGET_$(QUALITY))
 
-STAGE = pipelines/stage.sh $(@D)/stages.jsonl
+STAGE = $(BIN)/stage run --log $(@D)/stages.jsonl --name
 
 config-a: $(OUT)/config-a/appearance.vdb $(OUT)/config-a/appearance.png
 config-b: $(OUT)/config-b/appearance.vdb $(OUT)/config-b/appearance.png
@@ -51,15 +51,15 @@ $(OUT)/config-c/appearance.npy: $(REPNET_CONFIG)
 
 $(OUT)/config-a/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy | build rpnn-model-present
 	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
-	$(STAGE) stencils $(BIN)/query-stencils --source box --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --quiet -o $(@D)/stencils
-	$(STAGE) rpnn $(BIN)/rpnn-predict --model $(RPNN_MODEL) --stencils $(@D)/stencils --quiet -o $@
+	$(STAGE) stencils -- $(BIN)/query-stencils --source box --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --quiet -o $(@D)/stencils
+	$(STAGE) rpnn -- $(BIN)/rpnn-predict --model $(RPNN_MODEL) --stencils $(@D)/stencils --quiet -o $@
 	$(call finish-config)
 
 # B and B tuned: Gaussian stencils through the appearance model $(1).
 define gauss-config
 	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
-	$(STAGE) stencils $(BIN)/query-stencils --source gauss --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --pyramid $(OUT)/pyramid-gauss.npy --quiet -o $(@D)/stencils
-	$(STAGE) rpnn $(BIN)/rpnn-predict --model $(1) --stencils $(@D)/stencils --quiet -o $@
+	$(STAGE) stencils -- $(BIN)/query-stencils --source gauss --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --pyramid $(OUT)/pyramid-gauss.npy --quiet -o $(@D)/stencils
+	$(STAGE) rpnn -- $(BIN)/rpnn-predict --model $(1) --stencils $(@D)/stencils --quiet -o $@
 	$(call finish-config)
 endef
 
@@ -71,13 +71,13 @@ $(OUT)/config-b/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyram
 $(OUT)/config-c/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyramid-gauss.npy | build rpnn-model-present
 	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
 	for c in 0 1 2; do \
-	  $(STAGE) repnet-$$c $(BIN)/train-repnet volume --pyramid $(OUT)/pyramid-gauss.npy --channel $$c --config $(REPNET_CONFIG) --surface $(OUT)/positions.npy --time-budget $(REPNET_BUDGET) --eval-every 60 --eval-cells 8192 --quiet -o $(@D)/repnet/$$c || exit 1; \
+	  $(STAGE) repnet-$$c -- $(BIN)/train-repnet volume --pyramid $(OUT)/pyramid-gauss.npy --channel $$c --config $(REPNET_CONFIG) --surface $(OUT)/positions.npy --time-budget $(REPNET_BUDGET) --eval-every 60 --eval-cells 8192 --quiet -o $(@D)/repnet/$$c || exit 1; \
 	done
-	$(STAGE) stencils $(BIN)/query-stencils --source repnet --model $(@D)/repnet --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --quiet -o $(@D)/repnet-stencils
-	$(STAGE) eval-stencils-gauss $(BIN)/query-stencils --source gauss --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --pyramid $(OUT)/pyramid-gauss.npy --quiet -o $(@D)/gauss
-	$(STAGE) eval-representation $(BIN)/metrics --reference $(@D)/gauss_stencils.npy --prediction $(@D)/repnet-stencils_stencils.npy --json $(@D)/representation.json --quiet > /dev/null
+	$(STAGE) stencils -- $(BIN)/query-stencils --source repnet --model $(@D)/repnet --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --quiet -o $(@D)/repnet-stencils
+	$(STAGE) eval-stencils-gauss -- $(BIN)/query-stencils --source gauss --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --pyramid $(OUT)/pyramid-gauss.npy --quiet -o $(@D)/gauss
+	$(STAGE) eval-representation -- $(BIN)/metrics --reference $(@D)/gauss_stencils.npy --prediction $(@D)/repnet-stencils_stencils.npy --json $(@D)/representation.json --quiet > /dev/null
 	rm -f $(@D)/gauss_stencils.npy $(@D)/gauss_positions.npy $(@D)/gauss_out_shape.npy
-	$(STAGE) rpnn $(BIN)/rpnn-predict --model $(RPNN_MODEL) --stencils $(@D)/repnet-stencils --quiet -o $@
+	$(STAGE) rpnn -- $(BIN)/rpnn-predict --model $(RPNN_MODEL) --stencils $(@D)/repnet-stencils --quiet -o $@
 	$(call finish-config)
 
 # The fine-tuned variants (thesis §6): B's Gaussian stencils through m34 fine-tuned on Gaussian
@@ -93,19 +93,19 @@ $(OUT)/config-b-tuned/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)
 $(OUT)/config-c-tuned/appearance.npy: $(OUT)/config-c/appearance.npy $(RPNN_MODEL_REPNET)/weights.safetensors | build
 	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
 	@test -f $(OUT)/config-c/repnet-stencils_stencils.npy || { echo "$(OUT)/config-c/repnet-stencils_stencils.npy is gone: rerun config-c (rm $(OUT)/config-c/appearance.npy)"; exit 1; }
-	grep -v '"stage": "rpnn"' $(OUT)/config-c/stages.jsonl | grep -v '"stage": "eval' > $(@D)/stages.jsonl
-	$(STAGE) rpnn $(BIN)/rpnn-predict --model $(RPNN_MODEL_REPNET) --stencils $(OUT)/config-c/repnet-stencils --quiet -o $@
+	$(BIN)/stage reuse --from $(OUT)/config-c/stages.jsonl --skip rpnn --skip 'eval*' --log $(@D)/stages.jsonl
+	$(STAGE) rpnn -- $(BIN)/rpnn-predict --model $(RPNN_MODEL_REPNET) --stencils $(OUT)/config-c/repnet-stencils --quiet -o $@
 	$(call finish-config)
 
 $(OUT)/config-d/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy | build
 	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
-	$(STAGE) mc-render $(BIN)/mc-render --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --faces $(OUT)/faces.npy --spp $(SPP) --quiet -o $@
+	$(STAGE) mc-render -- $(BIN)/mc-render --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --faces $(OUT)/faces.npy --spp $(SPP) --quiet -o $@
 	$(call finish-config)
 
 # After a config's appearance: its positions, and log.json from the stages' times.
 define finish-config
 	cp $(OUT)/positions.npy $(@D)/positions.npy
-	{ printf '{"volume": "%s", "quality": "%s", "stages": [' "$(VOLUME_FILE)" "$(QUALITY)"; paste -sd, $(@D)/stages.jsonl | tr -d '\n'; printf ']}\n'; } > $(@D)/log.json
+	$(BIN)/stage finish --log $(@D)/stages.jsonl --volume $(VOLUME_FILE) --quality "$(QUALITY)" -o $(@D)/log.json
 	rm -f $(@D)/stencils_stencils.npy
 endef
 

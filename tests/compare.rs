@@ -8,7 +8,11 @@
 mod common;
 
 use common::{assert_fails_cleanly, run_ok, run_tool};
+use printvol::filters::pyramid::{Kernel, PyramidSettings, PyramidSidecar, PyramidSummary};
+use printvol::io::json::write_json;
 use printvol::io::npy::write_array;
+use printvol::materials::Materials;
+use printvol::transport::{RenderReport, RenderSettings, RenderSidecar};
 use printvol::metrics::color::{delta_e2000_linear_rgb, linear_to_srgb};
 use printvol::io::png::{Rgb8, write_png};
 use serde_json::{Value, json};
@@ -58,18 +62,41 @@ fn synthetic(seed: u64) -> Synthetic {
     Synthetic { truth, d, stderr }
 }
 
-fn write_d(dir: &Path, syn: &Synthetic, pos: &[i32], spp: u32, seconds: f64, nested_sidecar: bool) {
+fn write_d(dir: &Path, syn: &Synthetic, pos: &[i32], spp: u32, seconds: f64) {
     write_config(dir, "d", &syn.d, pos, "full", &[("mc-render", seconds), ("eval-d", 1000.0)]);
     let d = dir.join("config-d");
     write_array(&d.join("appearance.stderr.npy"), &[N, 3], &syn.stderr).unwrap();
     write_array(&d.join("appearance.samples.npy"), &[N, 3], &vec![spp as i32; 3 * N]).unwrap();
-    // mc-render's own layout (settings.spp, report.seconds), or a flat one.
-    let sidecar = if nested_sidecar {
-        json!({"tool": "mc-render", "settings": {"spp": spp}, "report": {"seconds": seconds - 0.5}})
-    } else {
-        json!({"spp": spp, "seconds": seconds - 0.5})
+    // mc-render's sidecar, through the one type its writer and compare share.
+    let sidecar = RenderSidecar {
+        tool: "mc-render".into(),
+        volume: "data/volumes/fake.npy".into(),
+        positions: "positions.npy".into(),
+        faces: None,
+        materials: Materials::source_description(None),
+        settings: RenderSettings { spp, ..RenderSettings::default() },
+        report: RenderReport { seconds: seconds - 0.5, ..RenderReport::default() },
+        quantity: RenderSidecar::QUANTITY.into(),
     };
-    std::fs::write(d.join("appearance.json"), sidecar.to_string()).unwrap();
+    write_json(&d.join("appearance.json"), &sidecar).unwrap();
+}
+
+/// blur-pyramid's sidecar with the given time, through the one type its writer and compare share.
+fn write_pyramid_sidecar(dir: &Path, seconds: f64) {
+    let settings = PyramidSettings::new(Kernel::Gauss);
+    let sidecar = PyramidSidecar {
+        tool: "blur-pyramid".into(),
+        volume: "data/volumes/fake.npy".into(),
+        materials: Materials::source_description(None),
+        volume_shape_zyx: [10, 40, 4],
+        voxel_size_mm_xyz: [0.042, 0.085, 0.027],
+        output: dir.join("pyramid-gauss.npy"),
+        output_shape: [3, 9, 10, 40, 4, 2],
+        axes: PyramidSidecar::AXES.map(String::from).to_vec(),
+        pyramid: PyramidSummary { settings, levels: 9, level_sizes_voxels: vec![], labels_modelled: vec![], fields_filtered: 0 },
+        seconds,
+    };
+    write_json(&dir.join("pyramid-gauss.json"), &sidecar).unwrap();
 }
 
 /// RMSE, sRGB RMSE and mean ΔE2000 of `p` against `r`, worked out here.
@@ -149,9 +176,8 @@ fn build_full(root: &Path) -> Full {
             ("eval-repnet", 9.0),
         ],
     );
-    write_d(&dir, &syn, &pos, SPP, T_D, true);
-    std::fs::write(dir.join("pyramid-gauss.json"), json!({"tool": "blur-pyramid", "seconds": PYRAMID_S}).to_string())
-        .unwrap();
+    write_d(&dir, &syn, &pos, SPP, T_D);
+    write_pyramid_sidecar(&dir, PYRAMID_S);
     let cdir = dir.join("config-c");
     for ch in 0..3 {
         let rdir = cdir.join("repnet").join(ch.to_string());
@@ -353,8 +379,8 @@ fn c_tuned_reuses_c_and_counts_its_stages() {
     ct_log.extend([("rpnn", 2.5), ("eval-c-tuned", 30.0)]);
     write_config(&dir, "c", &c, &pos, "draft", &c_log);
     write_config(&dir, "c-tuned", &ct, &pos, "draft", &ct_log);
-    write_d(&dir, &syn, &pos, 16, 20.0, true);
-    std::fs::write(dir.join("pyramid-gauss.json"), json!({"seconds": 1.5}).to_string()).unwrap();
+    write_d(&dir, &syn, &pos, 16, 20.0);
+    write_pyramid_sidecar(&dir, 1.5);
     let (j, md) = run_compare(&dir, "checker");
 
     assert_eq!(j["ran"], json!(["c", "c-tuned", "d"]));
@@ -392,7 +418,7 @@ fn missing_config_is_not_run_and_the_guards_hold() {
     let b: Vec<f32> = syn.truth.iter().map(|&t| (t + 0.5) as f32).collect();
     write_config(&dir, "a", &syn.d, &pos, "full", &[("stencils", 1.0), ("rpnn", 1.0)]);
     write_config(&dir, "b", &b, &pos, "full", &[("stencils", 1.0), ("rpnn", 1.0)]);
-    write_d(&dir, &syn, &pos, 4, 8.0, false);
+    write_d(&dir, &syn, &pos, 4, 8.0);
     let (j, md) = run_compare(&dir, "sphere5mm9");
 
     assert_eq!(j["ran"], json!(["a", "b", "d"]));
@@ -424,7 +450,7 @@ fn missing_config_is_not_run_and_the_guards_hold() {
     assert!(n_eq < 0.05);
     assert_eq!(row("b")["equal_error"]["status"], "below_one_spp");
     close("b n_eq", &row("b")["equal_error"]["spp"], n_eq, 1e-6 * n_eq);
-    // The flat sidecar's spp; D's time from its stage (the eval stage left out).
+    // The sidecar's spp; D's time from its stage (the eval stage left out).
     close("d spp", &row("d")["spp"], 4.0, 0.0);
     close("d seconds", &row("d")["seconds"], 8.0, 1e-12);
 
@@ -459,7 +485,7 @@ fn mismatched_positions_fail_cleanly() {
     let dir = tmp.path().join("v");
     let syn = synthetic(3);
     write_config(&dir, "a", &syn.d, &positions(0), "full", &[("rpnn", 1.0)]);
-    write_d(&dir, &syn, &positions(1), 16, 5.0, true);
+    write_d(&dir, &syn, &positions(1), 16, 5.0);
     let prefix = dir.join("compare");
     let d_positions = dir.join("config-d/positions.npy");
     assert_fails_cleanly(
@@ -473,7 +499,7 @@ fn mismatched_positions_fail_cleanly() {
     assert!(!dir.join("compare.md").exists());
 
     // Different numbers of rows.
-    write_d(&dir, &syn, &positions(0), 16, 5.0, true);
+    write_d(&dir, &syn, &positions(0), 16, 5.0);
     let short = &positions(0)[..3 * (N - 1)];
     write_config(&dir, "b", &syn.d[..3 * (N - 1)], short, "full", &[("rpnn", 1.0)]);
     assert_fails_cleanly(

@@ -1,7 +1,7 @@
 //! blur-pyramid: the 9-level (σs, σa) pyramid of a volume, per colour channel.
 
 use clap::{Parser, ValueEnum};
-use printvol::filters::pyramid::{Kernel, PyramidSettings, block_offset, build_pyramid, pyramid_shape};
+use printvol::filters::pyramid::{Kernel, PyramidSettings, PyramidSidecar, block_offset, build_pyramid, pyramid_shape};
 use printvol::io::{json::write_json, npy::NpyBlockWriter};
 use printvol::log::{Log, run_tool};
 use printvol::materials::Materials;
@@ -70,20 +70,20 @@ fn main() -> std::process::ExitCode {
         })?;
         bar.finish_and_clear();
         let seconds = log.elapsed_s();
-        let settings_json = json!({
-            "tool": "blur-pyramid",
-            "volume": args.volume,
-            "materials": args.materials.as_ref().map_or("thesis Table 3.1 (built in)".into(), |p| p.display().to_string()),
-            "volume_shape_zyx": volume.shape,
-            "voxel_size_mm_xyz": volume.voxel_size_xyz(),
-            "output": args.output,
-            "output_shape": shape,
-            "axes": ["channel (R, G, B)", "level", "z", "y", "x", "(sigma_s, sigma_a) in 1/mm"],
-            "pyramid": summary,
-            "seconds": seconds,
-        });
+        let sidecar = PyramidSidecar {
+            tool: "blur-pyramid".into(),
+            volume: args.volume.clone(),
+            materials: Materials::source_description(args.materials.as_deref()),
+            volume_shape_zyx: volume.shape,
+            voxel_size_mm_xyz: volume.voxel_size_xyz(),
+            output: args.output.clone(),
+            output_shape: shape,
+            axes: PyramidSidecar::AXES.map(String::from).to_vec(),
+            pyramid: summary.clone(),
+            seconds,
+        };
         writer.finish()?;
-        write_json(&args.output.with_extension("json"), &settings_json)?;
+        write_json(&args.output.with_extension("json"), &sidecar)?;
         log.event("done", json!({"output": args.output, "fields_filtered": summary.fields_filtered, "labels_modelled": summary.labels_modelled, "voxels_per_s": (volume.len() * shape[1]) as f64 / seconds}));
         Ok(())
     })

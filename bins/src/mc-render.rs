@@ -5,7 +5,7 @@ use printvol::io::npy::{read_array_shaped, write_array};
 use printvol::log::{Log, run_tool};
 use printvol::materials::Materials;
 use printvol::surface::{FaceSet, exposed_by_flood};
-use printvol::transport::{RenderSettings, render};
+use printvol::transport::{RenderSettings, RenderSidecar, render};
 use printvol::volume::Volume;
 use printvol::{Error, Result};
 use serde_json::json;
@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 /// For each surface voxel and colour channel: the diffuse body reflectance of its exposed faces
 /// under uniform white light through a smooth n = 1.5 surface, divided by the light that entered
-/// (pipeline.md §5). Writes OUT.npy (N, 3) float32 linear RGB in the order of --positions,
+/// (docs/pipeline.md §8). Writes OUT.npy (N, 3) float32 linear RGB in the order of --positions,
 /// OUT.stderr.npy (N, 3) its standard error, OUT.samples.npy (N, 3) int32 the samples taken, and
 /// OUT.json with the settings and the path statistics.
 #[derive(Parser)]
@@ -128,14 +128,16 @@ fn write_outputs(args: &Args, a: &printvol::transport::Appearance, settings: &Re
     // Written side files first, the main output last, so that its presence means all are there.
     write_array(&stderr_path, &[n, 3], &flat(&a.stderr))?;
     write_array(&samples_path, &[n, 3], &samples)?;
-    printvol::io::json::write_json(
-        &json_path,
-        &json!({
-            "tool": "mc-render", "volume": args.volume, "positions": args.positions, "faces": args.faces,
-            "materials": args.materials.as_ref().map_or("thesis Table 3.1 (built in)".into(), |p| p.display().to_string()),
-            "settings": settings, "report": a.report,
-            "quantity": "diffuse body reflectance / (1 - F_d,ext), linear RGB, per surface voxel",
-        }),
-    )?;
+    let sidecar = RenderSidecar {
+        tool: "mc-render".into(),
+        volume: args.volume.clone(),
+        positions: args.positions.clone(),
+        faces: args.faces.clone(),
+        materials: Materials::source_description(args.materials.as_deref()),
+        settings: settings.clone(),
+        report: a.report.clone(),
+        quantity: RenderSidecar::QUANTITY.into(),
+    };
+    printvol::io::json::write_json(&json_path, &sidecar)?;
     write_array(&args.output, &[n, 3], &flat(&a.mean))
 }

@@ -46,6 +46,11 @@ pub struct Materials {
 }
 
 impl Materials {
+    /// How a tool's output names its materials: the file it was given, or the built-in table.
+    pub fn source_description(file: Option<&Path>) -> String {
+        file.map_or_else(|| "thesis Table 3.1 (built in)".to_string(), |p| p.display().to_string())
+    }
+
     pub fn thesis_table() -> Self {
         Self::from_json(THESIS_TABLE_JSON, Path::new("<built-in thesis Table 3.1>")).expect("shipped table is valid")
     }
@@ -128,7 +133,7 @@ impl Materials {
     }
 
     /// Errors naming `path` if any label that occurs (`present[label]`) has no material.
-    /// Air and transparent default to (0, 0) when the file omits them (pipeline.md §1).
+    /// Air and transparent default to (0, 0) when the file omits them (docs/pipeline.md §2).
     pub fn check_labels(&self, present: &[bool; 256], path: &Path) -> Result<()> {
         let missing: Vec<u8> = (0..=255u8)
             .filter(|&l| present[l as usize] && self.get(l).is_none() && l != AIR && l != TRANSPARENT)

@@ -15,6 +15,7 @@
 pub mod comparison;
 pub mod runs;
 pub mod speed;
+pub mod stage_log;
 pub mod summary;
 pub mod thesis;
 

@@ -3,15 +3,18 @@
 //! `representation.json`. Reading only; the comparisons are in [`super::comparison`].
 
 use super::Config;
+use super::stage_log::{ConfigLog, StageRecord};
+use crate::filters::pyramid::PyramidSidecar;
 use crate::io::json::read_json;
 use crate::io::npy::{read_array, read_array_shaped};
+use crate::transport::RenderSidecar;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// One stage of a config, as `pipelines/stage.sh` logged it.
+/// One stage of a config, as the `stage` tool logged it ([`StageRecord`]), for the comparison.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Stage {
     pub stage: String,
@@ -231,11 +234,7 @@ fn read_pyramid_seconds(dir: &Path, present: &[Config], notes: &mut Vec<String>)
         ));
         return Ok(None);
     }
-    let v: Value = read_json(&path)?;
-    match v.get("seconds").and_then(Value::as_f64) {
-        Some(s) => Ok(Some(s)),
-        None => Err(Error::format(&path, "no numeric top-level \"seconds\"")),
-    }
+    Ok(Some(read_json::<PyramidSidecar>(&path)?.seconds))
 }
 
 fn read_run(dir: &Path, c: Config, pyramid_seconds: Option<f64>, notes: &mut Vec<String>) -> Result<ConfigRun> {
@@ -255,41 +254,23 @@ fn read_run(dir: &Path, c: Config, pyramid_seconds: Option<f64>, notes: &mut Vec
         repnet: None,
     };
     if log_path.is_file() {
-        let log: Value = read_json(&log_path)?;
-        run.quality = log.get("quality").and_then(Value::as_str).map(str::to_string);
-        run.volume = log.get("volume").and_then(Value::as_str).map(str::to_string);
-        match log.get("stages").and_then(Value::as_array) {
-            Some(stages) => {
-                for (i, s) in stages.iter().enumerate() {
-                    let field = |key: &str| {
-                        s.get(key).ok_or_else(|| Error::format(&log_path, format!("stage {i} has no \"{key}\"")))
-                    };
-                    let name = field("stage")?.as_str().unwrap_or_default().to_string();
-                    let seconds = field("seconds")?.as_f64().ok_or_else(|| {
-                        Error::format(&log_path, format!("stage {i} ({name}): \"seconds\" is not a number"))
-                    })?;
-                    let command = s.get("command").and_then(Value::as_str).unwrap_or_default().to_string();
-                    let counted = !name.starts_with("eval");
-                    let peak_mib = s.get("peak_mib").and_then(Value::as_f64);
-                    run.stages.push(Stage { stage: name, seconds, command, peak_mib, counted });
-                }
-                run.stage_seconds = Some(run.stages.iter().filter(|s| s.counted).map(|s| s.seconds).sum());
-                // Unknown unless every counted stage recorded its peak (a partial maximum would mislead).
-                run.peak_mib = run
-                    .stages
-                    .iter()
-                    .filter(|s| s.counted)
-                    .map(|s| s.peak_mib)
-                    .try_fold(None, |m: Option<f64>, p| p.map(|p| Some(m.map_or(p, |m| m.max(p)))))
-                    .flatten();
-            }
-            None => notes.push(format!(
-                "{} has no \"stages\" (an older format): config {}'s time is {}",
-                log_path.display(),
-                c.label(),
-                if c == Config::D { "the render's own time from appearance.json" } else { "unknown" }
-            )),
+        let log: ConfigLog = read_json(&log_path)?;
+        run.quality = Some(log.quality);
+        run.volume = Some(log.volume);
+        for record in log.stages {
+            let counted = record.counted();
+            let StageRecord { stage, seconds, peak_mib, command } = record;
+            run.stages.push(Stage { stage, seconds, command, peak_mib, counted });
         }
+        run.stage_seconds = Some(run.stages.iter().filter(|s| s.counted).map(|s| s.seconds).sum());
+        // Unknown unless every counted stage recorded its peak (a partial maximum would mislead).
+        run.peak_mib = run
+            .stages
+            .iter()
+            .filter(|s| s.counted)
+            .map(|s| s.peak_mib)
+            .try_fold(None, |m: Option<f64>, p| p.map(|p| Some(m.map_or(p, |m| m.max(p)))))
+            .flatten();
     } else {
         notes.push(format!("{} is missing: config {}'s settings and time are unknown", log_path.display(), c.label()));
     }
@@ -297,18 +278,9 @@ fn read_run(dir: &Path, c: Config, pyramid_seconds: Option<f64>, notes: &mut Vec
     if c == Config::D {
         let path = cdir.join("appearance.json");
         if path.is_file() {
-            let v: Value = read_json(&path)?;
-            // mc-render writes settings.spp and report.seconds; a flat sidecar has them on top.
-            let find = |key: &str, under: &str| {
-                v.get(key)
-                    .and_then(Value::as_f64)
-                    .or_else(|| v.get(under).and_then(|u| u.get(key)).and_then(Value::as_f64))
-            };
-            run.spp = find("spp", "settings");
-            run.render_seconds = find("seconds", "report");
-            if run.spp.is_none() {
-                return Err(Error::format(&path, "no \"spp\" (top level or under \"settings\")"));
-            }
+            let sidecar: RenderSidecar = read_json(&path)?;
+            run.spp = Some(sidecar.settings.spp as f64);
+            run.render_seconds = Some(sidecar.report.seconds);
         } else {
             notes.push(format!("{} is missing: D's spp is unknown", path.display()));
         }

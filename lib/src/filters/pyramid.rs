@@ -18,6 +18,7 @@ use crate::volume::Volume;
 use crate::{Error, Result};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
 
 /// Levels of the pyramid (the appearance network's stencil levels).
 pub const LEVELS: usize = 9;
@@ -103,7 +104,7 @@ impl Basis {
 }
 
 /// What was modelled, for the settings JSON and the log.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PyramidSummary {
     pub settings: PyramidSettings,
     pub levels: usize,
@@ -112,6 +113,28 @@ pub struct PyramidSummary {
     /// Labels filtered as indicator fields (empty: the six coefficient fields were filtered).
     pub labels_modelled: Vec<u8>,
     pub fields_filtered: usize,
+}
+
+/// `OUT.json` beside `blur-pyramid`'s `OUT.npy`: the input, the layout of the array and the time.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PyramidSidecar {
+    pub tool: String,
+    pub volume: PathBuf,
+    /// The materials file, or a note that the built-in thesis table was used.
+    pub materials: String,
+    pub volume_shape_zyx: [usize; 3],
+    pub voxel_size_mm_xyz: [f64; 3],
+    pub output: PathBuf,
+    pub output_shape: [usize; 6],
+    /// The meaning of each axis of the output.
+    pub axes: Vec<String>,
+    pub pyramid: PyramidSummary,
+    /// Wall time of the whole tool, reading and writing included.
+    pub seconds: f64,
+}
+
+impl PyramidSidecar {
+    pub const AXES: [&str; 6] = ["channel (R, G, B)", "level", "z", "y", "x", "(sigma_s, sigma_a) in 1/mm"];
 }
 
 /// Computes the pyramid level by level; `sink(level, channel, values)` receives each channel's

@@ -2,7 +2,7 @@
 //!
 //! Light transport of thesis Eq. 1.17 (no emission) with σs, σa per voxel and channel,
 //! Henyey–Greenstein scattering, and a smooth dielectric surface (n = 1.5 by default) at every
-//! material–air face (pipeline.md §5).
+//! material–air face (docs/pipeline.md §8).
 //!
 //! - [`optics`]: Fresnel, refraction, phase-function sampling;
 //! - [`medium`]: per-channel properties and the majorant super-voxel grid;
@@ -14,4 +14,4 @@ pub mod optics;
 pub mod render;
 pub mod walk;
 
-pub use render::{Appearance, RenderReport, RenderSettings, render};
+pub use render::{Appearance, RenderReport, RenderSettings, RenderSidecar, render};

@@ -1,4 +1,4 @@
-//! The appearance estimator (pipeline.md §5) over many surface voxels, in parallel.
+//! The appearance estimator (docs/pipeline.md §8.2) over many surface voxels, in parallel.
 //!
 //! For a surface voxel and channel, one sample starts on one of the voxel's exposed faces (chosen
 //! in proportion to its area, since voxels are anisotropic), at a uniform point, with a
@@ -20,10 +20,11 @@ use crate::rng::Pcg32;
 use crate::volume::Volume;
 use crate::{Error, Result};
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
 use std::time::Instant;
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RenderSettings {
     /// Samples per voxel and channel (the most, if a target error stops a voxel earlier).
     pub spp: u32,
@@ -87,7 +88,7 @@ pub struct Appearance {
     pub report: RenderReport,
 }
 
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct RenderReport {
     pub paths: u64,
     pub real_collisions: u64,
@@ -103,6 +104,27 @@ pub struct RenderReport {
     pub stopped_by_time_budget: bool,
     pub diffuse_fresnel_external: f64,
     pub pure_supervoxel_fraction: [f64; CHANNELS],
+}
+
+/// `OUT.json` beside `mc-render`'s `OUT.npy`: what was rendered, how, and what the paths did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RenderSidecar {
+    pub tool: String,
+    pub volume: PathBuf,
+    pub positions: PathBuf,
+    /// The exposed faces' file; without it every voxel's faces are found from the volume.
+    pub faces: Option<PathBuf>,
+    /// The materials file, or a note that the built-in thesis table was used.
+    pub materials: String,
+    pub settings: RenderSettings,
+    pub report: RenderReport,
+    /// What each value is.
+    pub quantity: String,
+}
+
+impl RenderSidecar {
+    /// The quantity every value of the appearance is (docs/pipeline.md §5).
+    pub const QUANTITY: &str = "diffuse body reflectance / (1 - F_d,ext), linear RGB, per surface voxel";
 }
 
 /// Face areas (mm²) of a voxel, indexed by face bit (−z, +z, −y, +y, −x, +x).
