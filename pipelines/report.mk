@@ -1,5 +1,6 @@
 # Comparing Configs A–D of one volume (`make compare VOLUME=v`: out/<v>/compare.{json,md,png}) and the
-# report over the five test volumes (`make report`: REPORT.md, pictures in docs/report/).
+# report over the five test volumes (`make report`: REPORT.md, pictures in docs/report/, the sides
+# figure of SIDES_VOLUMES too).
 # Needs BIN, OUT, VOLUME, GENERATED_VOLUMES and `build` from the Makefile, and the configs' file
 # targets from pipelines/configs.mk.
 
@@ -28,8 +29,25 @@ $(OUT)/compare.json: $(foreach c,$(COMPARE_CONFIGS),$(OUT)/config-$(c)/appearanc
                      $(wildcard $(OUT)/config-b-tuned/appearance.npy $(OUT)/config-c-tuned/appearance.npy) | build
 	$(BIN)/compare --dir $(OUT) --name $(VOLUME) --quiet -o $(OUT)/compare
 
-$(OUT)/compare.png: $(foreach c,$(COMPARE_CONFIGS),$(OUT)/config-$(c)/appearance.png) | build
-	$(BIN)/picture panel $(foreach c,$(COMPARE_CONFIGS),--label "$(COMPARE_LABEL_$(c))" --image $(OUT)/config-$(c)/appearance.png) --quiet -o $@
+# The comparison figure (picture compare): each config's appearance seen from +z, enlarged to at least
+# 400 px, and under each of A, B, C its ΔE2000 against D per surface voxel with the colour bar (0 to
+# 10, larger drawn as 10); D last. Made from the configs' appearance.npy, so it reruns no config.
+# Without D in COMPARE_CONFIGS only the appearance row is drawn.
+$(OUT)/compare.png: $(foreach c,$(COMPARE_CONFIGS),$(OUT)/config-$(c)/appearance.npy) $(OUT)/positions.npy | build
+	$(BIN)/picture compare --positions $(OUT)/positions.npy --shape-like $(VOLUME_FILE) \
+	  $(if $(filter d,$(COMPARE_CONFIGS)),--reference "$(COMPARE_LABEL_d)=$(OUT)/config-d/appearance.npy") \
+	  $(foreach c,$(filter-out d,$(COMPARE_CONFIGS)),--config "$(COMPARE_LABEL_$(c))=$(OUT)/config-$(c)/appearance.npy") \
+	  --title "$(VOLUME), seen from +z" --quiet -o $@
+
+# One volume from several sides (picture sides), a row per config of SIDES_CONFIGS: out/<v>/sides.png.
+# `make report` makes it for SIDES_VOLUMES; the report copies it to docs/report/<v>-sides.png.
+SIDES_CONFIGS ?= d a
+SIDES ?= +x,-x,+y,-y,+z
+SIDES_VOLUMES ?= sphere5mm9
+$(OUT)/sides.png: $(foreach c,$(SIDES_CONFIGS),$(OUT)/config-$(c)/appearance.npy) $(OUT)/positions.npy | build
+	$(BIN)/picture sides --positions $(OUT)/positions.npy --shape-like $(VOLUME_FILE) \
+	  $(foreach c,$(SIDES_CONFIGS),--config "$(COMPARE_LABEL_$(c))=$(OUT)/config-$(c)/appearance.npy") \
+	  --sides=$(SIDES) --min-size 360 --title "$(VOLUME) seen from $(subst $(REPORT_COMMA),$(REPORT_COMMA) ,$(SIDES))" --quiet -o $@
 
 # Every volume is compared (a failure is reported and the others go on), then REPORT.md is written
 # from the compare.json files there are (a volume without one is listed as not run), and make fails
@@ -40,6 +58,9 @@ report: | build
 	@mkdir -p out && rm -f $(REPORT_FAILED); \
 	for v in $(REPORT_VOLUMES); do \
 	  $(MAKE) --no-print-directory compare VOLUME=$$v || echo $$v >> $(REPORT_FAILED); \
+	  case " $(SIDES_VOLUMES) " in *" $$v "*) \
+	    $(MAKE) --no-print-directory out/$$v/sides.png VOLUME=$$v || echo $$v >> $(REPORT_FAILED);; \
+	  esac; \
 	done
 	$(BIN)/report --out out --volumes $(subst $() ,$(REPORT_COMMA),$(strip $(REPORT_VOLUMES))) --images-dir $(REPORT_IMAGES) --quiet -o REPORT.md
 	@if [ -s $(REPORT_FAILED) ]; then echo "make compare failed for: $$(tr '\n' ' ' < $(REPORT_FAILED))(REPORT.md has their earlier compare.json, if any)"; rm -f $(REPORT_FAILED); exit 1; fi

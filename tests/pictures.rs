@@ -5,11 +5,13 @@ mod common;
 
 use common::{assert_fails_cleanly, run_ok};
 use printvol::io::npy::write_array;
+use printvol::io::png::{Rgb8, read_png, write_png};
 use printvol::materials::{AIR, BLACK, CYAN, MAGENTA, TRANSPARENT, WHITE, YELLOW};
+use printvol::metrics::color::delta_e2000_linear_rgb;
 use printvol::picture::charts::{PANEL_GAP, PANEL_HEIGHT, PANEL_LABEL_ROOM, PANEL_WIDTH, colour_bar_canvas};
 use printvol::picture::colormap::viridis;
+use printvol::picture::figures::{self, CompareOptions, Labelled, de_colour};
 use printvol::picture::font::text_width;
-use printvol::io::png::{Rgb8, read_png, write_png};
 use printvol::volume::{PRINTER_VOXEL_MM_XYZ, Volume};
 use std::path::Path;
 
@@ -260,6 +262,228 @@ fn panels_sit_side_by_side_under_their_labels() {
 }
 
 // ---------------------------------------------------------------------------------------------
+// compare, sides
+// ---------------------------------------------------------------------------------------------
+
+/// surface_case's volume and positions with a reference (its appearance) and a config that is
+/// off by a known ΔE2000 at (2, 0, 0), equal at (1, 0, 0) and far off (clamped) at (0, 1, 1).
+struct CompareCase {
+    values: String,
+    positions: String,
+    volume: String,
+    config: String,
+    reference_rgb: Vec<f32>,
+    config_rgb: Vec<f32>,
+}
+
+fn compare_case(dir: &Path) -> CompareCase {
+    let (values, positions, volume) = surface_case(dir);
+    let reference_rgb = vec![0.5f32, 0.25, 1.0, 0.1, 0.8, 0.02, 1.7, 0.0, -0.2];
+    let config_rgb = vec![0.55f32, 0.25, 0.8, 0.1, 0.8, 0.02, 0.05, 0.9, 0.9];
+    let config = dir.join("config.npy");
+    write_array(&config, &[3, 3], &config_rgb).unwrap();
+    CompareCase { values, positions, volume, config: s(&config).into(), reference_rgb, config_rgb }
+}
+
+fn de_of(case: &CompareCase, row: usize) -> f64 {
+    let rgb = |v: &[f32]| -> [f64; 3] { std::array::from_fn(|c| v[3 * row + c] as f64) };
+    delta_e2000_linear_rgb(rgb(&case.reference_rgb), rgb(&case.config_rgb))
+}
+
+#[test]
+fn compare_figure_is_large_and_its_maps_match_the_colour_bar() {
+    let dir = tempfile::tempdir().unwrap();
+    let case = compare_case(dir.path());
+    let out = dir.path().join("compare.png");
+    let (reference, config) = (format!("D Monte Carlo={}", case.values), format!("A box={}", case.config));
+    let args = [
+        "compare",
+        "--positions",
+        &case.positions,
+        "--shape-like",
+        &case.volume,
+        "--reference",
+        &reference,
+        "--config",
+        &config,
+        "--title",
+        "tiny",
+    ];
+    let img = picture(&args, &out);
+    // The same figure through the library gives the layout.
+    let labelled = |l: &str, p: &str| Labelled { label: l.into(), path: p.into() };
+    let options = CompareOptions { title: Some("tiny".into()), ..CompareOptions::default() };
+    let fig = figures::compare(
+        Path::new(&case.positions),
+        Path::new(&case.volume),
+        Some(&labelled("D Monte Carlo", &case.values)),
+        &[labelled("A box", &case.config)],
+        &options,
+    )
+    .unwrap();
+    assert_eq!(img, fig.image, "the tool draws what the library draws");
+    let l = &fig.layout;
+    assert_eq!((img.width, img.height), (l.width, l.height));
+    // 2 × 2 square pixels from +z, enlarged 200× to the 400 px minimum, nearest neighbour.
+    assert_eq!(l.factor, 200);
+    assert_eq!((l.appearance.len(), l.delta_e.len()), (2, 1));
+    for r in l.appearance.iter().chain(&l.delta_e) {
+        assert_eq!((r.width, r.height), (400, 400));
+    }
+    assert!(img.width >= 2 * 400 && img.height >= 2 * 400);
+    // Native pixel (col, row) of a panel: its centre in the enlarged view.
+    let at = |r: &figures::Rect, col: usize, row: usize| img.get(r.x + 200 * col + 100, r.y + 200 * row + 100);
+    let corner = |r: &figures::Rect, col: usize, row: usize| img.get(r.x + 200 * col + 199, r.y + 200 * row);
+    // Appearance: config A first, D last, as `picture surface` draws them.
+    let (a, d, map) = (&l.appearance[0], &l.appearance[1], &l.delta_e[0]);
+    assert_eq!((at(d, 0, 1), corner(d, 0, 1), at(d, 1, 0), at(d, 0, 0)), (FIRST, FIRST, THIRD, GREY));
+    assert_eq!(at(a, 0, 1), [printvol::metrics::color::linear_to_srgb8(0.55), 137, 231]);
+    // The map: voxel (2, 0, 0) at ΔE ≈ 4–9 has the colour of the colour bar at that value.
+    let de = de_of(&case, 0);
+    assert!(de > 2.0 && de < 9.0, "ΔE2000 of the test voxel is {de}");
+    let bar = l.bar.expect("a colour bar");
+    let on_map = at(map, 0, 1);
+    assert_eq!(on_map, de_colour(de, 10.0));
+    let on_bar = img.get(bar.x + bar.width / 2, l.bar_row(de).unwrap());
+    assert!(
+        on_map.iter().zip(on_bar).all(|(&m, b)| (m as i32 - b as i32).abs() <= 2),
+        "map {on_map:?} against bar {on_bar:?} at ΔE {de}"
+    );
+    // (0, 1, 1) is far off: clamped to the top of the bar; no voxel: grey.
+    assert!(de_of(&case, 2) > 10.0);
+    assert_eq!(at(map, 1, 0), img.get(bar.x + bar.width / 2, bar.y));
+    assert_eq!(at(map, 1, 0), viridis(1.0));
+    assert_eq!((at(map, 0, 0), at(map, 1, 1)), (GREY, GREY));
+    // Without a reference only the appearance row is drawn.
+    let only =
+        picture(&["compare", "--positions", &case.positions, "--shape-like", &case.volume, "--config", &config], &out);
+    assert!(only.width >= 400 && only.height >= 400 && only.height < img.height - 400);
+}
+
+#[test]
+fn sides_figure_has_a_row_per_config_and_a_column_per_side() {
+    let dir = tempfile::tempdir().unwrap();
+    let case = compare_case(dir.path());
+    let out = dir.path().join("sides.png");
+    let (d, a) = (format!("D={}", case.values), format!("A={}", case.config));
+    let base = ["sides", "--positions", &case.positions, "--shape-like", &case.volume, "--config", &d, "--config", &a];
+    let img = picture(&[&base[..], &["--sides", "+x,-x,+z", "--min-size", "30"]].concat(), &out);
+    let configs = [Labelled::parse(&d).unwrap(), Labelled::parse(&a).unwrap()];
+    let sides: Vec<_> = ["+x", "-x", "+z"].iter().map(|s| s.parse().unwrap()).collect();
+    let fig = figures::sides(Path::new(&case.positions), Path::new(&case.volume), &configs, &sides, 30, None).unwrap();
+    assert_eq!(img, fig.image);
+    let l = &fig.layout;
+    // Cubic 0.1 mm voxels; the longest view (3 voxels of z from ±x) is enlarged 10× to 30 px.
+    assert_eq!(l.factor, 10);
+    assert!((l.pixel_mm - 0.01).abs() < 1e-12);
+    assert_eq!(l.panels.len(), 2);
+    let sizes: Vec<(usize, usize)> = l.panels[0].iter().map(|r| (r.width, r.height)).collect();
+    assert_eq!(sizes, [(20, 30), (20, 30), (20, 20)]);
+    // From +x (y right, z up) the top-left voxel is (2, 0, 0); from +z it is bottom-left.
+    let px = |r: &figures::Rect, col: usize, row: usize| img.get(r.x + 10 * col + 5, r.y + 10 * row + 5);
+    assert_eq!(px(&l.panels[0][0], 0, 0), FIRST);
+    assert_eq!(px(&l.panels[0][2], 0, 1), FIRST);
+    assert_eq!(px(&l.panels[1][2], 1, 0), srgb(&case.config_rgb[6..9]));
+    // The default sides: ±x, ±y, +z.
+    let all = picture(&base, &out);
+    assert!(all.width > img.width);
+}
+
+/// `make report`'s path for the figures: out/<v>/compare.png and sides.png, drawn by `picture`,
+/// copied by `report` to the images folder and shown in REPORT.md with the ΔE map's explanation.
+#[test]
+fn report_shows_the_compare_and_sides_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let case = compare_case(dir.path());
+    let v = dir.path().join("out/sphere5mm9");
+    for (c, values) in [("a", &case.config), ("d", &case.values)] {
+        let d = v.join(format!("config-{c}"));
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::copy(values, d.join("appearance.npy")).unwrap();
+        std::fs::copy(&case.positions, d.join("positions.npy")).unwrap();
+        let stage = serde_json::json!({"stage": "x", "seconds": 1.0, "peak_mib": 1.0, "command": "x"});
+        let log = serde_json::json!({"volume": case.volume, "quality": "draft", "stages": [stage]});
+        std::fs::write(d.join("log.json"), log.to_string()).unwrap();
+    }
+    run_ok(
+        env!("CARGO_BIN_EXE_compare"),
+        &["--dir", s(&v), "--name", "sphere5mm9", "--quiet", "-o", s(&v.join("compare"))],
+    );
+    let (d, a) = (format!("D Monte Carlo={}", case.values), format!("A box={}", case.config));
+    let common = ["--positions", &case.positions, "--shape-like", &case.volume];
+    let compare_png = v.join("compare.png");
+    picture(&[&["compare"][..], &common, &["--reference", &d, "--config", &a]].concat(), &compare_png);
+    picture(&[&["sides"][..], &common, &["--config", &d, "--config", &a]].concat(), &v.join("sides.png"));
+    let (images, report) = (dir.path().join("docs/report"), dir.path().join("REPORT.md"));
+    let out = s(&dir.path().join("out")).to_string();
+    run_ok(
+        env!("CARGO_BIN_EXE_report"),
+        &["--out", &out, "--volumes", "sphere5mm9", "--images-dir", s(&images), "--quiet", "-o", s(&report)],
+    );
+    let md = std::fs::read_to_string(&report).unwrap();
+    assert!(md.contains(printvol::evaluation::summary::PICTURES_EXPLANATION), "{md}");
+    assert!(md.contains("](docs/report/sphere5mm9-compare.png)"), "{md}");
+    assert!(md.contains("](docs/report/sphere5mm9-sides.png)"), "{md}");
+    assert_eq!(
+        std::fs::read(images.join("sphere5mm9-sides.png")).unwrap(),
+        std::fs::read(v.join("sides.png")).unwrap()
+    );
+    assert_eq!(read_png(&images.join("sphere5mm9-compare.png")).unwrap(), read_png(&compare_png).unwrap());
+}
+
+fn srgb(rgb: &[f32]) -> [u8; 3] {
+    std::array::from_fn(|c| printvol::metrics::color::linear_to_srgb8(rgb[c] as f64))
+}
+
+#[test]
+fn compare_and_sides_fail_with_exit_1_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let case = compare_case(d);
+    let out = d.join("out.png");
+    let short = d.join("short.npy");
+    write_array(&short, &[2, 3], &[0.5f32; 6]).unwrap();
+    let nan = d.join("nan.npy");
+    write_array(&nan, &[3, 3], &[0.5f32, f32::NAN, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5]).unwrap();
+    let far = d.join("far.npy");
+    write_array(&far, &[3, 3], &[3i32, 0, 0, 0, 0, 0, 0, 0, 0]).unwrap();
+    let spec = |label: &str, p: &Path| format!("{label}={}", s(p));
+    let (reference, config) = (format!("D={}", case.values), format!("A={}", case.config));
+    let gone = spec("A", &d.join("gone.npy"));
+    let (short_spec, nan_spec) = (spec("B", &short), spec("B", &nan));
+    let common = ["--positions", case.positions.as_str(), "--shape-like", case.volume.as_str()];
+    let with = |sub: &'static str, extra: Vec<&str>| -> Vec<String> {
+        [vec![sub], common.to_vec(), extra].concat().into_iter().map(String::from).collect()
+    };
+    let far_positions = ["--positions", s(&far), "--shape-like", &case.volume, "--config", &config];
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (with("compare", vec!["--reference", &reference, "--config", &gone]), "gone.npy"),
+        (with("compare", vec!["--reference", &gone, "--config", &config]), "gone.npy"),
+        (with("compare", vec!["--reference", &reference, "--config", &short_spec]), "short.npy"),
+        (with("compare", vec!["--reference", &reference, "--config", &nan_spec]), "nan.npy"),
+        (with("compare", vec!["--reference", &reference, "--config", "A box"]), "LABEL=PATH"),
+        (with("compare", vec!["--reference", &reference, "--config", &config, "--de-max", "0"]), "--de-max"),
+        (with("compare", vec![]), "--config"),
+        (["compare"].iter().chain(&far_positions).map(|a| a.to_string()).collect(), "far.npy"),
+        (
+            ["compare", "--positions", &case.positions, "--shape-like", s(&d.join("novol.npy")), "--config", &config]
+                .map(String::from)
+                .to_vec(),
+            "novol.npy",
+        ),
+        (with("sides", vec!["--config", &config, "--config", &short_spec]), "short.npy"),
+        (with("sides", vec!["--config", &gone]), "gone.npy"),
+    ];
+    for (mut args, needle) in cases {
+        args.extend(["-o".into(), s(&out).into()]);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        assert_fails_cleanly(EXE, &args, needle, Some(&out));
+        let code = common::run_tool(EXE, &args).status.code();
+        assert_eq!(code, Some(1), "{args:?} should exit 1");
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
 // bad input
 // ---------------------------------------------------------------------------------------------
 
@@ -314,7 +538,7 @@ fn bad_input_fails_cleanly_without_output() {
 
 #[test]
 fn every_subcommand_answers_help() {
-    for sub in ["surface", "slice", "scatter", "curves", "panel"] {
+    for sub in ["surface", "slice", "scatter", "curves", "panel", "compare", "sides"] {
         let out = run_ok(EXE, &[sub, "--help"]);
         assert!(String::from_utf8_lossy(&out.stdout).contains("--output"), "{sub} --help");
     }

@@ -1,17 +1,18 @@
 //! `picture`: PNG figures of the pipeline's data.
 
 use clap::{Parser, Subcommand};
+use printvol::io::png::write_png;
 use printvol::log::run_tool;
 use printvol::picture::charts::{self, FieldSelection};
+use printvol::picture::figures::{self, CompareOptions, Labelled};
 use printvol::picture::view::{self, Side};
-use printvol::io::png::write_png;
 use std::path::PathBuf;
 
 #[derive(Parser)]
 #[command(
     name = "picture",
     version,
-    about = "PNG figures: surface views, slices, scatter plots, training curves, panels"
+    about = "PNG figures: surface views, slices, scatter plots, training curves, panels, comparisons with ΔE2000 maps, several sides"
 )]
 struct Args {
     #[command(subcommand)]
@@ -119,6 +120,70 @@ enum Command {
         #[arg(short, long)]
         output: PathBuf,
     },
+    /// Configs side by side, large enough to look at, each with its ΔE2000 map against the
+    /// reference: the top row shows each --config's appearance and then the --reference's, seen
+    /// from --axis as `picture surface` draws it, enlarged by an integer factor (nearest
+    /// neighbour) to at least --min-size pixels on the long side; the row below shows each
+    /// config's CIEDE2000 against the reference per surface voxel in the same projection
+    /// (viridis, 0 to --de-max, larger values in the top colour), its mean in the caption, and
+    /// the colour bar under the reference. All appearances are (N, 3) float32 linear RGB in the
+    /// order of --positions.
+    Compare {
+        /// Positions (N, 3) int32 (z, y, x), shared by every appearance.
+        #[arg(long)]
+        positions: PathBuf,
+        /// The volume the positions index (for its shape and voxel size).
+        #[arg(long, value_name = "VOLUME")]
+        shape_like: PathBuf,
+        /// The ground truth as LABEL=PATH, e.g. "D Monte Carlo=out/v/config-d/appearance.npy";
+        /// without it only the appearance row is drawn.
+        #[arg(long, value_name = "LABEL=PATH")]
+        reference: Option<String>,
+        /// A config as LABEL=PATH, e.g. "A box=out/v/config-a/appearance.npy"; repeat, in order.
+        #[arg(long, value_name = "LABEL=PATH")]
+        config: Vec<String>,
+        /// The side the viewer stands on: +z, -z, +y, -y, +x or -x.
+        #[arg(long, allow_hyphen_values = true, default_value = "+z")]
+        axis: Side,
+        /// Smallest long side of each view in pixels.
+        #[arg(long, default_value_t = figures::MIN_SIZE)]
+        min_size: usize,
+        /// Top of the ΔE2000 scale; larger differences are drawn in its colour.
+        #[arg(long, default_value_t = figures::DE_MAX)]
+        de_max: f64,
+        /// A title over the figure.
+        #[arg(long)]
+        title: Option<String>,
+        /// Output PNG (written atomically).
+        #[arg(short, long)]
+        output: PathBuf,
+    },
+    /// One volume seen from several sides, a row per --config, a column per side, every view at
+    /// the same pixel size in mm (the finest voxel size divided by the integer factor that makes
+    /// the longest view at least --min-size pixels), so the object keeps its size across views.
+    Sides {
+        /// Positions (N, 3) int32 (z, y, x), shared by every appearance.
+        #[arg(long)]
+        positions: PathBuf,
+        /// The volume the positions index (for its shape and voxel size).
+        #[arg(long, value_name = "VOLUME")]
+        shape_like: PathBuf,
+        /// A config as LABEL=PATH ((N, 3) float32 linear RGB); repeat, one row each, in order.
+        #[arg(long, value_name = "LABEL=PATH", required = true)]
+        config: Vec<String>,
+        /// Comma-separated sides, one column each.
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true, default_value = "+x,-x,+y,-y,+z")]
+        sides: Vec<Side>,
+        /// Smallest long side of the largest view in pixels.
+        #[arg(long, default_value_t = figures::MIN_SIZE)]
+        min_size: usize,
+        /// A title over the figure.
+        #[arg(long)]
+        title: Option<String>,
+        /// Output PNG (written atomically).
+        #[arg(short, long)]
+        output: PathBuf,
+    },
     /// PNGs side by side, each under its label: --label A --image a.png --label B --image b.png.
     Panel {
         /// One label per image, in order.
@@ -168,6 +233,16 @@ fn main() -> std::process::ExitCode {
             }
             Command::Curves { log, x, y, log_y, output } => (charts::curves(&log, &x, &y, &log_y)?, output),
             Command::Panel { label, image, output } => (charts::panel_of_files(&label, &image)?, output),
+            Command::Compare { positions, shape_like, reference, config, axis, min_size, de_max, title, output } => {
+                let reference = reference.as_deref().map(Labelled::parse).transpose()?;
+                let configs = config.iter().map(|c| Labelled::parse(c)).collect::<printvol::Result<Vec<_>>>()?;
+                let options = CompareOptions { side: axis, min_size, de_max, title };
+                (figures::compare(&positions, &shape_like, reference.as_ref(), &configs, &options)?.image, output)
+            }
+            Command::Sides { positions, shape_like, config, sides, min_size, title, output } => {
+                let configs = config.iter().map(|c| Labelled::parse(c)).collect::<printvol::Result<Vec<_>>>()?;
+                (figures::sides(&positions, &shape_like, &configs, &sides, min_size, title.as_deref())?.image, output)
+            }
         };
         write_png(&output, &image)
     })

@@ -61,17 +61,20 @@ pub struct VolumeEntry {
     pub comparison: Option<Comparison>,
     /// The picture's link, relative to the report.
     pub picture: Option<String>,
+    /// The link of the volume seen from several sides (`out/<v>/sides.png`), where it exists.
+    pub sides: Option<String>,
 }
 
 /// Reads `<out>/<v>/compare.json` of each volume and copies `<out>/<v>/compare.png` to
-/// `<images>/<v>-compare.png`; links are made relative to the folder of `report`. Fails when no
+/// `<images>/<v>-compare.png` (and `<out>/<v>/sides.png`, where `make report` made one, to
+/// `<images>/<v>-sides.png`); links are made relative to the folder of `report`. Fails when no
 /// volume has a `compare.json`, or when one exists but cannot be read.
 pub fn gather(out: &Path, volumes: &[String], images: &Path, report: &Path) -> Result<Vec<VolumeEntry>> {
     let mut entries = Vec::new();
     for name in volumes {
         let json = out.join(name).join("compare.json");
         let comparison = if json.is_file() { Some(read_json::<Comparison>(&json)?) } else { None };
-        entries.push(VolumeEntry { name: name.clone(), comparison, picture: None });
+        entries.push(VolumeEntry { name: name.clone(), comparison, picture: None, sides: None });
     }
     if entries.iter().all(|e| e.comparison.is_none()) {
         let looked: Vec<String> =
@@ -81,19 +84,25 @@ pub fn gather(out: &Path, volumes: &[String], images: &Path, report: &Path) -> R
             format!("no volume has been compared: none of {} exists (make compare VOLUME=v)", looked.join(", ")),
         ));
     }
+    let base = report.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     for e in entries.iter_mut().filter(|e| e.comparison.is_some()) {
-        let png = out.join(&e.name).join("compare.png");
-        if !png.is_file() {
-            continue;
-        }
-        std::fs::create_dir_all(images).map_err(|err| Error::io(images, err))?;
-        let target = images.join(format!("{}-compare.png", e.name));
-        let bytes = std::fs::read(&png).map_err(|err| Error::io(&png, err))?;
-        write_atomically(&target, |w| std::io::Write::write_all(w, &bytes))?;
-        let base = report.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        e.picture = Some(relative_link(&target, base));
+        e.picture =
+            copy_picture(&out.join(&e.name).join("compare.png"), images, &format!("{}-compare.png", e.name), base)?;
+        e.sides = copy_picture(&out.join(&e.name).join("sides.png"), images, &format!("{}-sides.png", e.name), base)?;
     }
     Ok(entries)
+}
+
+/// Copies the PNG `source`, if it exists, to `<images>/<name>`; its link relative to `base`.
+fn copy_picture(source: &Path, images: &Path, name: &str, base: &Path) -> Result<Option<String>> {
+    if !source.is_file() {
+        return Ok(None);
+    }
+    std::fs::create_dir_all(images).map_err(|err| Error::io(images, err))?;
+    let target = images.join(name);
+    let bytes = std::fs::read(source).map_err(|err| Error::io(source, err))?;
+    write_atomically(&target, |w| std::io::Write::write_all(w, &bytes))?;
+    Ok(Some(relative_link(&target, base)))
 }
 
 /// `target` as seen from the folder `base`, with `/` separators.
@@ -284,14 +293,21 @@ pub fn report_markdown(entries: &[VolumeEntry], machine: &Machine) -> String {
     fine_tuning_markdown(&mut s, entries);
 
     // Pictures
-    s += "\n## Pictures\n\nEach volume seen from +z: A (box), B (Gauss), C (representation network), D (Monte Carlo).\n\n";
+    s += "\n## Pictures\n\n";
+    s += PICTURES_EXPLANATION;
+    s += "\n\n";
     for e in entries {
         let _ = writeln!(s, "### `{}`\n", e.name);
         let _ = match (&e.comparison, &e.picture) {
             (None, _) => writeln!(s, "Not run.\n"),
             (Some(_), None) => writeln!(s, "No picture (`compare.png` missing).\n"),
-            (Some(_), Some(link)) => writeln!(s, "![{}: A | B | C | D]({link})\n", e.name),
+            (Some(_), Some(link)) => {
+                writeln!(s, "![{}: each config's appearance, and its ΔE2000 against D]({link})\n", e.name)
+            }
         };
+        if let (Some(_), Some(link)) = (&e.comparison, &e.sides) {
+            let _ = writeln!(s, "{SIDES_EXPLANATION}\n\n![{}: seen from several sides]({link})\n", e.name);
+        }
     }
 
     // Settings
@@ -332,6 +348,18 @@ pub fn report_markdown(entries: &[VolumeEntry], machine: &Machine) -> String {
           `out/<v>/compare.md`.\n";
     s
 }
+
+/// What the comparison figures show (the Pictures section of `REPORT.md`).
+pub const PICTURES_EXPLANATION: &str = "Each volume seen from +z (`picture compare`, nearest surface voxel per \
+     pixel, enlarged to at least 400 px): the top row shows each config that ran and D (Monte Carlo); under each \
+     of A, B, C its ΔE2000 (CIEDE2000) against D per visible surface voxel in the same projection, on the colour \
+     bar's scale from 0 (dark) to 10 (yellow; larger differences are drawn as 10), with the mean over all \
+     surface voxels in the caption. Part of every map is D's own Monte Carlo noise (D's noise in the speed \
+     table).";
+
+/// What the sides figure shows.
+pub const SIDES_EXPLANATION: &str = "The same volume from several sides (`picture sides`), a row per config, \
+     every view at the same scale:";
 
 /// "Fine-tuning (thesis §6)": per volume and tuned variant that ran, the variant against D beside
 /// the config whose stencils it shares (B beside B tuned, C beside C tuned).

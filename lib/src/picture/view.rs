@@ -3,8 +3,8 @@
 //! pixels.
 
 use super::colormap::{GREY, material_colour};
-use crate::io::png::Rgb8;
 use crate::io::npy::read_array_shaped;
+use crate::io::png::Rgb8;
 use crate::metrics::color::linear_to_srgb8;
 use crate::volume::Volume;
 use crate::{Error, Result};
@@ -139,6 +139,130 @@ pub(crate) fn check_pixel_mm(pixel_mm: Option<f64>, voxel_mm: (f64, f64)) -> Res
     }
 }
 
+/// Surface voxels and the volume they index, loaded once for any number of views.
+#[derive(Debug, Clone)]
+pub struct SurfaceVoxels {
+    /// (z, y, x) per voxel, checked to lie inside `shape`.
+    pub positions: Vec<[usize; 3]>,
+    pub shape: [usize; 3],
+    /// Voxel size in mm, array order (z, y, x).
+    pub voxel_zyx: [f64; 3],
+    pub positions_path: std::path::PathBuf,
+}
+
+impl SurfaceVoxels {
+    /// Reads `positions_path` ((N, 3) int32, z y x) and the shape and voxel size of the volume at
+    /// `volume_path`; a position outside the volume is an error naming the positions file.
+    pub fn load(positions_path: &Path, volume_path: &Path) -> Result<SurfaceVoxels> {
+        let volume = Volume::load(volume_path)?;
+        let positions = read_array_shaped::<i32>(positions_path, &[None, Some(3)])?;
+        let shape = volume.shape;
+        let mut out = Vec::with_capacity(positions.shape[0]);
+        for (row, p) in positions.data.chunks_exact(3).enumerate() {
+            let inside = p.iter().zip(&shape).all(|(&i, &s)| i >= 0 && (i as usize) < s);
+            if !inside {
+                return Err(Error::format(
+                    positions_path,
+                    format!(
+                        "position {row} = {p:?} (z, y, x) is outside the volume {} of shape {shape:?}",
+                        volume_path.display()
+                    ),
+                ));
+            }
+            out.push([p[0] as usize, p[1] as usize, p[2] as usize]);
+        }
+        Ok(SurfaceVoxels {
+            positions: out,
+            shape,
+            voxel_zyx: volume.voxel_size_zyx(),
+            positions_path: positions_path.to_path_buf(),
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+
+    /// Reads per-voxel linear RGB ((N, 3) float32 in the order of the positions) from `path`,
+    /// refusing another row count and non-finite values, with messages naming `path`.
+    pub fn read_rgb(&self, path: &Path) -> Result<Vec<f32>> {
+        let n = self.len();
+        let appearance = read_array_shaped::<f32>(path, &[Some(n), Some(3)]).map_err(|e| match e {
+            Error::Format { path, message } if message.starts_with("wrong shape") => Error::Format {
+                path,
+                message: format!("{message} (one linear RGB row per position of {})", self.positions_path.display()),
+            },
+            other => other,
+        })?;
+        if let Some(i) = appearance.data.iter().position(|v| !v.is_finite()) {
+            return Err(Error::format(path, format!("non-finite value at row {}", i / 3)));
+        }
+        Ok(appearance.data)
+    }
+
+    /// The view from `side`, one pixel per voxel.
+    pub fn seen_from(&self, side: Side) -> SurfaceView {
+        let shape = self.shape;
+        let projection = Projection::seen_from(side);
+        let (width, height) = projection.size(shape);
+        // Depth of the nearest voxel so far per pixel, as a distance from the viewer.
+        let mut nearest = vec![usize::MAX; width * height];
+        let mut rows = vec![None; width * height];
+        for (row, &index) in self.positions.iter().enumerate() {
+            let depth = index[side.axis];
+            let distance = if side.positive { shape[side.axis] - 1 - depth } else { depth };
+            let (col, r) = projection.pixel(shape, index);
+            let slot = r * width + col;
+            if distance < nearest[slot] {
+                nearest[slot] = distance;
+                rows[slot] = Some(row);
+            }
+        }
+        SurfaceView { width, height, rows, voxel_mm: voxel_size_along(&projection, self.voxel_zyx) }
+    }
+}
+
+/// Which surface voxel each pixel of a view shows: one pixel per voxel, before resampling.
+#[derive(Debug, Clone)]
+pub struct SurfaceView {
+    pub width: usize,
+    pub height: usize,
+    /// Per pixel (row-major, top row first) the row of the nearest voxel, `None` where the ray
+    /// meets none.
+    pub rows: Vec<Option<usize>>,
+    /// Voxel size (mm) along the picture's (right, up).
+    pub voxel_mm: (f64, f64),
+}
+
+impl SurfaceView {
+    /// Colours every pixel with a voxel by `colour(row)`, the others neutral grey; one pixel per
+    /// voxel.
+    pub fn paint(&self, colour: impl Fn(usize) -> [u8; 3]) -> Rgb8 {
+        let mut native = Rgb8::new(self.width, self.height, GREY);
+        for (i, row) in self.rows.iter().enumerate() {
+            if let Some(row) = *row {
+                native.set(i % self.width, i / self.width, colour(row));
+            }
+        }
+        native
+    }
+
+    /// [`paint`](Self::paint), resampled to square pixels of `pixel_mm` (default the finer
+    /// in-plane voxel size).
+    pub fn picture(&self, pixel_mm: Option<f64>, colour: impl Fn(usize) -> [u8; 3]) -> Result<Rgb8> {
+        Ok(to_square_pixels(&self.paint(colour), self.voxel_mm, check_pixel_mm(pixel_mm, self.voxel_mm)?))
+    }
+}
+
+/// The sRGB pixel of row `row` of (N, 3) linear RGB.
+pub fn srgb_of(rgb: &[f32], row: usize) -> [u8; 3] {
+    std::array::from_fn(|c| linear_to_srgb8(rgb[3 * row + c] as f64))
+}
+
 /// The surface appearance seen from `side` (thesis Figs. 5.18–5.22): for each pixel the first
 /// voxel of `positions` along the ray from that side, its linear RGB encoded to sRGB; pixels
 /// with no voxel are neutral grey.
@@ -149,49 +273,9 @@ pub fn surface(
     side: Side,
     pixel_mm: Option<f64>,
 ) -> Result<Rgb8> {
-    let volume = Volume::load(volume_path)?;
-    let positions = read_array_shaped::<i32>(positions_path, &[None, Some(3)])?;
-    let n = positions.shape[0];
-    let appearance = read_array_shaped::<f32>(appearance_path, &[Some(n), Some(3)]).map_err(|e| match e {
-        Error::Format { path, message } if message.starts_with("wrong shape") => Error::Format {
-            path,
-            message: format!("{message} (one linear RGB row per position of {})", positions_path.display()),
-        },
-        other => other,
-    })?;
-    if let Some(i) = appearance.data.iter().position(|v| !v.is_finite()) {
-        return Err(Error::format(appearance_path, format!("non-finite value at row {}", i / 3)));
-    }
-    let shape = volume.shape;
-    let projection = Projection::seen_from(side);
-    let (w, h) = projection.size(shape);
-    let mut native = Rgb8::new(w, h, GREY);
-    // Depth of the nearest voxel so far per pixel, as a distance from the viewer.
-    let mut nearest = vec![usize::MAX; w * h];
-    for (row, p) in positions.data.chunks_exact(3).enumerate() {
-        let inside = p.iter().zip(&shape).all(|(&i, &s)| i >= 0 && (i as usize) < s);
-        if !inside {
-            return Err(Error::format(
-                positions_path,
-                format!(
-                    "position {row} = {p:?} (z, y, x) is outside the volume {} of shape {shape:?}",
-                    volume_path.display()
-                ),
-            ));
-        }
-        let index = [p[0] as usize, p[1] as usize, p[2] as usize];
-        let depth = index[side.axis];
-        let distance = if side.positive { shape[side.axis] - 1 - depth } else { depth };
-        let (col, r) = projection.pixel(shape, index);
-        let slot = &mut nearest[r * w + col];
-        if distance < *slot {
-            *slot = distance;
-            let rgb = &appearance.data[3 * row..3 * row + 3];
-            native.set(col, r, std::array::from_fn(|c| linear_to_srgb8(rgb[c] as f64)));
-        }
-    }
-    let voxel_mm = voxel_size_along(&projection, volume.voxel_size_zyx());
-    Ok(to_square_pixels(&native, voxel_mm, check_pixel_mm(pixel_mm, voxel_mm)?))
+    let voxels = SurfaceVoxels::load(positions_path, volume_path)?;
+    let appearance = voxels.read_rgb(appearance_path)?;
+    voxels.seen_from(side).picture(pixel_mm, |row| srgb_of(&appearance, row))
 }
 
 pub(crate) fn check_index(path: &Path, shape: [usize; 3], axis: usize, index: usize) -> Result<()> {
