@@ -1,5 +1,5 @@
 # The pipeline as reproducible targets. Stages are small tools in target/release that talk
-# through files (docs/pipeline contract: ../shared/docs/pipeline.md); pipelines/*.mk hold the
+# through files (the contract between them: docs/pipeline.md); pipelines/*.mk hold the
 # rules, this file the settings and the entry points.
 
 VOLUME  ?= sphere5mm9

@@ -88,8 +88,7 @@ const STENCIL_SHAPE: [usize; 7] = [4, 3, 9, 9, 3, 6, 2];
 
 /// astronaut128.png and a blurred, noisy copy.
 fn flip_images() -> (Rgb8, Rgb8) {
-    let reference =
-        read_png(&repo_root().join("../shared/data/astronaut128.png")).expect("shared/data/astronaut128.png");
+    let reference = read_png(&repo_root().join("data/images/astronaut128.png")).expect("data/images/astronaut128.png");
     let mut rng = common::SplitMix(7);
     let mut test = reference.clone();
     for y in 0..reference.height {

@@ -12,7 +12,7 @@ use std::path::Path;
 
 const EXE: &str = env!("CARGO_BIN_EXE_mc-render");
 
-/// The surface-albedo mapping of Elek et al. 2017 (pipeline.md §5).
+/// The surface-albedo mapping of Elek et al. 2017 (docs/pipeline.md §8.4).
 fn elek_albedo(a: f64) -> f64 {
     0.065773 * a.powf(1.569383)
         + 0.201198 * a.powf(6.802855)
@@ -97,7 +97,7 @@ fn render_patch(
     render(volume, materials, &positions, &faces, &settings, &|_, _| {}).unwrap()
 }
 
-/// Thick homogeneous slabs reproduce A(a) within 0.007 (pipeline.md §5). The slab is 200 mean free
+/// Thick homogeneous slabs reproduce A(a) within 0.007 (docs/pipeline.md §8.4). The slab is 200 mean free
 /// paths thick (density 200 mm⁻¹, 1 mm) and 3 mm wide; the central 8 × 8 top voxels (≥ 1.1 mm, nine
 /// diffusion lengths, from the edges) × 3 channels × 4096 samples = 786 432 paths per albedo:
 /// standard error ≤ 0.0005. Measured at 10⁶ paths, our values sit below
@@ -120,7 +120,7 @@ fn thick_slab_reproduces_the_surface_albedo_mapping() {
     }
 }
 
-/// The index-matched boundary (n = 1) is far from the mapping: about 0.39 at a = 0.9 (pipeline.md §5)
+/// The index-matched boundary (n = 1) is far from the mapping: about 0.39 at a = 0.9 (docs/pipeline.md §8.4)
 /// against A = 0.168.
 #[test]
 fn index_matched_boundary_is_far_off() {

@@ -1,4 +1,4 @@
-//! `make-volumes`: the five deterministic test volumes (pipeline.md §2). Every property is checked
+//! `make-volumes`: the five deterministic test volumes (docs/pipeline.md §3.4). Every property is checked
 //! here from the written files, independently of the generators; the golden label hashes only
 //! guard against unnoticed changes.
 

@@ -21,7 +21,7 @@ use std::process::{Command, ExitCode};
 #[derive(Parser)]
 #[command(name = "bench-repnet", version, verbatim_doc_comment)]
 struct Cli {
-    /// The 2D image (default: ../shared/data/astronaut128.png next to the repository).
+    /// The 2D image (default: data/images/astronaut128.png in the repository).
     #[arg(long, value_name = "X.png")]
     image: Option<PathBuf>,
     /// A blur-pyramid output for the slab, with --surface (default: `edge` made with
@@ -195,7 +195,7 @@ fn main() -> ExitCode {
     run_tool(|| {
         let cli = Cli::parse();
         let configs = repo_root().join("data/configs/repnet");
-        let image_path = cli.image.clone().unwrap_or_else(|| repo_root().join("../shared/data/astronaut128.png"));
+        let image_path = cli.image.clone().unwrap_or_else(|| repo_root().join("data/images/astronaut128.png"));
         let tmp = tempdir()?;
         let (pyramid, surface) = match (&cli.pyramid, &cli.surface) {
             (Some(p), Some(s)) => (p.clone(), s.clone()),

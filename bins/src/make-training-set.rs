@@ -1,5 +1,5 @@
 //! `make-training-set`: random training volumes for the appearance network (RPNN) and their Monte
-//! Carlo ground truth at sampled surface voxels (issue 6 item 3; rpnn-reference.md §5–8).
+//! Carlo ground truth at sampled surface voxels (issue 6 item 3; docs/rpnn.md §5–6).
 
 use clap::Parser;
 use printvol::Error;
@@ -11,7 +11,7 @@ use serde_json::json;
 use std::path::PathBuf;
 
 /// Draws --count random training volumes and renders the ground truth (mc-render's quantity,
-/// pipeline.md §5) at a random subset of each one's surface voxels. Four kinds (default shares):
+/// docs/pipeline.md §8) at a random subset of each one's surface voxels. Four kinds (default shares):
 /// shells (35 %: spheres, boxes, cylinders, thin slabs, tori of 1–5 mm with a white core and a
 /// halftoned C/M/Y/K/W shell 0.1–1 mm thick, coloured by a smooth light field or, in half of them,
 /// a random colour image projected onto the surface); textured slabs (30 %: 0.3–3 mm thin across

@@ -1,5 +1,5 @@
 //! `make-volumes`: writes the deterministic test volumes as `<v>.npy` + `<v>.json` and
-//! `<v>_discrete_volume.gz` (pipeline.md §2, §7 `make volumes`).
+//! `<v>_discrete_volume.gz` (docs/pipeline.md §3, §10 `make volumes`).
 
 use clap::Parser;
 use printvol::Error;

@@ -12,7 +12,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 /// Predicts the appearance (linear RGB) of surface voxels with the m34 network of Rittig et al.
-/// 2021 (rpnn-reference.md §3): one network, evaluated once per colour channel on that channel's
+/// 2021 (docs/rpnn.md §3): one network, evaluated once per colour channel on that channel's
 /// stencil.
 ///
 ///   rpnn-predict --model DIR --stencils PREFIX -o OUT.npy   writes (N, 3) float32

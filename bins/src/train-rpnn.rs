@@ -1,5 +1,5 @@
 //! `train-rpnn`: trains the m34 appearance network on training sets of make-training-set
-//! (issue 6 item 4; rpnn-reference.md §8).
+//! (issue 6 item 4; docs/rpnn.md §6).
 
 use clap::Parser;
 use printvol::evaluation::summary::this_machine;
@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 
 /// Trains the m34 network of Rittig et al. 2021 as the reference did: MSE against the Monte Carlo
 /// value of one colour channel, Keras Adam (β1 0.9, β2 0.999, ε 1e-7), batches of 2000, one network
-/// for R, G and B (rpnn-reference.md §8); optionally with another loss (--loss srgb|log) and a
+/// for R, G and B (docs/rpnn.md §6); optionally with another loss (--loss srgb|log) and a
 /// cosine learning-rate schedule (--cosine-epochs).
 ///
 /// Reads every --data folder of make-training-set. Stencils are never all held (35 KB per voxel):

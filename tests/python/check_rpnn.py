@@ -1,5 +1,5 @@
 """Independent NumPy forward pass of the m34 appearance network, written from
-shared/docs/rpnn-reference.md §3, compared with rpnn-predict's output.
+docs/rpnn.md §3, compared with rpnn-predict's output.
 
 usage: check_rpnn.py MODEL_DIR STENCIL_PREFIX APPEARANCE.npy [REL_TOL]
 
@@ -38,7 +38,7 @@ def relu(x):
 
 
 def octants(level):
-    """level: (B, 9, 3, 6, 2) -> (B, 8, 60); octant j = 4 zh + 2 yh + xh, halves per §3.2."""
+    """level: (B, 9, 3, 6, 2) -> (B, 8, 60); octant j = 4 zh + 2 yh + xh, halves per docs/rpnn.md §3.2."""
     halves = {9: ([0, 1, 2, 3, 4], [8, 7, 6, 5, 4]), 3: ([0, 1], [2, 1]), 6: ([0, 1, 2], [5, 4, 3])}
     out = []
     for zh in range(2):

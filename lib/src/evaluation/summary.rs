@@ -138,7 +138,7 @@ pub fn report_markdown(entries: &[VolumeEntry], machine: &Machine) -> String {
         Config::TUNED.into_iter().filter(|&t| done.iter().any(|(_, c)| c.run(t).is_some())).collect();
 
     s += "# Appearance of full-colour 3D prints: Configs A–D against the thesis\n\n";
-    s += "Every surface voxel's appearance (diffuse body reflectance in linear RGB, `../shared/docs/pipeline.md` §5) \
+    s += "Every surface voxel's appearance (diffuse body reflectance in linear RGB, `docs/pipeline.md` §8) \
           predicted four ways, as in Nejedlý (2024), §5.4:\n\n";
     for c in Config::CORE {
         let _ = writeln!(s, "- **{}**: {}", c.label(), c.description());

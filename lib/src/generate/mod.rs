@@ -1,4 +1,4 @@
-//! Deterministic test volumes (pipeline.md §2, thesis §5.3).
+//! Deterministic test volumes (docs/pipeline.md §3.4, thesis §5.3).
 //!
 //! Four slabs whose 2D (y, x) pattern is extruded along z (`edge`, `checker`, `stripes`,
 //! `colorchecker`, thesis Figs. 5.6–5.9) and a 5 mm sphere with a halftoned colour shell

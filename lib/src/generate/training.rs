@@ -1,5 +1,5 @@
 //! Random training volumes for the appearance network (RPNN), in the spirit of the reference
-//! dataset "3D + thin, generated" (346 volumes, 5 materials; rpnn-reference.md §5, §7), widened to
+//! dataset "3D + thin, generated" (346 volumes, 5 materials; docs/rpnn.md §5), widened to
 //! cover what prints contain (issue 11 item 1).
 //!
 //! Volume `index` of a seed is drawn from its own keyed random stream, so it does not depend on how

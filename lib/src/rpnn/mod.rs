@@ -1,5 +1,5 @@
 //! The appearance network m34 of Rittig et al. 2021 (`3d_radial_symmetry_4_level_shared`,
-//! rpnn-reference.md §3), its forward and backward passes, and its model folder.
+//! docs/rpnn.md §3), its forward and backward passes, and its model folder.
 //!
 //! One evaluation maps one colour channel's stencil, 9 levels × (9 × 3 × 6 cells) × (σs, σa) =
 //! 2,916 floats in the stencil file's (level, z, y, x, c) order, to one non-negative scalar; the same
@@ -43,11 +43,11 @@ pub const OCTANTS: usize = 8;
 pub const OCTANT: usize = 60;
 /// The level state: 8 × 60.
 pub const STATE: usize = OCTANTS * OCTANT;
-/// Parameters of m34 (rpnn-reference.md §3.7).
+/// Parameters of m34 (docs/rpnn.md §3.7).
 pub const PARAMETERS: usize = 706_861;
 /// TruncatedNormal SD of the reference's kernel initialiser.
 pub const INIT_SD: f64 = 0.006;
-/// The tensor names of the weight file, in the reference's `get_weights()` order (§3.8).
+/// The tensor names of the weight file, in the reference's `get_weights()` order (docs/rpnn.md §4.2).
 pub const TENSOR_NAMES: [&str; 15] =
     ["W1", "b1", "W2", "b2", "A", "P", "p", "Q", "q", "D1", "d1", "D2", "d2", "D3", "d3"];
 /// Evaluations per batch handed to one worker.
@@ -60,7 +60,7 @@ pub fn level_multiplier(level: usize) -> f32 {
 
 /// `table[j][e]`: index inside a level slice (z, y, x, c of 9 × 3 × 6 × 2) of element e of octant j.
 pub fn octant_table() -> [[usize; OCTANT]; OCTANTS] {
-    // Per axis the low half and the mirrored high half (rpnn-reference.md §3.2).
+    // Per axis the low half and the mirrored high half (docs/rpnn.md §3.2).
     fn half(d: usize, high: bool) -> Vec<usize> {
         if high { (d / 2..d).rev().collect() } else { (0..d.div_ceil(2)).collect() }
     }

@@ -1,6 +1,6 @@
 //! The model folder: `config.json` (what the model is, trained or not) and `weights.safetensors`
 //! (the 15 tensors `W1 b1 W2 b2 A P p Q q D1 d1 D2 d2 D3 d3`, float32, kernels (in, out) — the
-//! reference's names and order, rpnn-reference.md §3.8, so that its published Keras weights can be
+//! reference's names and order, docs/rpnn.md §4.2, so that its published Keras weights can be
 //! converted by a script).
 
 use super::{M34, PARAMETERS, TENSOR_NAMES};

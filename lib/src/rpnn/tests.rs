@@ -17,7 +17,7 @@ fn random_stencils(seed: u64, n: usize) -> Vec<f32> {
     (0..n * INPUTS).map(|_| rng.range(0.0, 8.0) as f32).collect()
 }
 
-/// m34 for one stencil, in f64, with the octant halves listed as in rpnn-reference.md §3.2.
+/// m34 for one stencil, in f64, with the octant halves listed as in docs/rpnn.md §3.2.
 fn naive(model: &M34, x: &[f32]) -> f64 {
     let dense = |layer: &Dense, v: &[f64], relu: bool| -> Vec<f64> {
         (0..layer.outputs)

@@ -1,4 +1,4 @@
-//! Training m34 (rpnn-reference.md §8): Keras Adam (lr 1e-3, β1 0.9, β2 0.999, ε 1e-7), batches of
+//! Training m34 (docs/rpnn.md §6): Keras Adam (lr 1e-3, β1 0.9, β2 0.999, ε 1e-7), batches of
 //! 2000 samples, one network for R, G and B, on the stencils of a [`Dataset`] filled per batch from
 //! its volumes' sources (never all held: a [`SourceCache`] keeps them up to a byte budget).
 //!

@@ -30,7 +30,7 @@ use std::fmt;
 use std::path::Path;
 use std::str::FromStr;
 
-/// File names inside the output folder (pipeline.md §7).
+/// File names inside the output folder (docs/pipeline.md §6).
 pub const POSITIONS_FILE: &str = "positions.npy";
 pub const FACES_FILE: &str = "faces.npy";
 pub const NORMALS_FILE: &str = "normals.npy";
@@ -39,7 +39,7 @@ pub const NORMALS_FILE: &str = "normals.npy";
 /// printer voxels in x, enough to hide the staircase without rounding off millimetre features.
 pub const DEFAULT_NORMAL_SIGMA_MM: f64 = 0.1;
 
-/// One of the six faces of a voxel, numbered as the bits of the face mask (pipeline.md §7):
+/// One of the six faces of a voxel, numbered as the bits of the face mask (docs/pipeline.md §6):
 /// 0 −z, 1 +z, 2 −y, 3 +y, 4 −x, 5 +x.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Face(u8);

@@ -95,7 +95,7 @@ mod tests {
 
     #[test]
     fn diffuse_fresnel_of_acrylic() {
-        // pipeline.md §5: F_d,ext(1.5) = 0.09178.
+        // docs/pipeline.md §8.1: F_d,ext(1.5) = 0.09178.
         assert!((diffuse_fresnel_external(1.5) - 0.09178).abs() < 5e-5, "{}", diffuse_fresnel_external(1.5));
     }
 
