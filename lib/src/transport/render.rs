@@ -123,7 +123,7 @@ pub struct RenderSidecar {
 }
 
 impl RenderSidecar {
-    /// The quantity every value of the appearance is (docs/pipeline.md §5).
+    /// The quantity every value of the appearance is (docs/pipeline.md §8.1).
     pub const QUANTITY: &str = "diffuse body reflectance / (1 - F_d,ext), linear RGB, per surface voxel";
 }
 
