@@ -30,14 +30,15 @@ pub use model_dir::{CONFIG_FILE, ModelConfig, WEIGHTS_FILE, load_model, save_mod
 use crate::nn::amx::{self, Aligned, GatherTable, PackedBf16, matmul_bf16};
 use crate::nn::{Dense, bias_relu, bias_residual_relu, column_sums, relu_backward};
 use crate::rng::Pcg32;
+use crate::stencil::{CELLS, PATCH, VALUES_PER_CELL, VALUES_PER_CHANNEL};
 use rayon::prelude::*;
 
-/// Stencil levels.
-pub const LEVELS: usize = 9;
-/// Floats per level: 9 × 3 × 6 cells × 2.
-pub const LEVEL_VALUES: usize = 324;
-/// Floats per evaluation (one voxel and colour channel).
-pub const INPUTS: usize = LEVELS * LEVEL_VALUES;
+/// Stencil levels (the pyramid's).
+pub use crate::filters::pyramid::LEVELS;
+/// Floats per level: 9 × 3 × 6 cells × (σs, σa) = 324.
+pub const LEVEL_VALUES: usize = CELLS * VALUES_PER_CELL;
+/// Floats per evaluation (one voxel and colour channel): 2,916.
+pub const INPUTS: usize = VALUES_PER_CHANNEL;
 /// Octants per level and floats per octant.
 pub const OCTANTS: usize = 8;
 pub const OCTANT: usize = 60;
@@ -66,13 +67,13 @@ pub fn octant_table() -> [[usize; OCTANT]; OCTANTS] {
     }
     let mut table = [[0; OCTANT]; OCTANTS];
     for (j, row) in table.iter_mut().enumerate() {
-        let (zs, ys, xs) = (half(9, j & 4 != 0), half(3, j & 2 != 0), half(6, j & 1 != 0));
+        let (zs, ys, xs) = (half(PATCH[0], j & 4 != 0), half(PATCH[1], j & 2 != 0), half(PATCH[2], j & 1 != 0));
         let mut e = 0;
         for &z in &zs {
             for &y in &ys {
                 for &x in &xs {
-                    for c in 0..2 {
-                        row[e] = ((z * 3 + y) * 6 + x) * 2 + c;
+                    for c in 0..VALUES_PER_CELL {
+                        row[e] = ((z * PATCH[1] + y) * PATCH[2] + x) * VALUES_PER_CELL + c;
                         e += 1;
                     }
                 }

@@ -60,6 +60,20 @@ pub fn sample_azimuth(rng: &mut Pcg32) -> (f64, f64) {
     }
 }
 
+/// The direction `d` refracted through a face normal to `axis`: the tangential components scale by
+/// η = n_i/n_t and the normal one becomes `cos_t` (from [`fresnel`]) with the sign of
+/// `normal_sign`, then the result is renormalised against rounding.
+pub fn refract_at_axis_face(mut d: [f64; 3], axis: usize, eta: f64, cos_t: f64, normal_sign: f64) -> [f64; 3] {
+    for a in 0..3 {
+        if a != axis {
+            d[a] *= eta;
+        }
+    }
+    d[axis] = cos_t.copysign(normal_sign);
+    let norm = d.iter().map(|c| c * c).sum::<f64>().sqrt();
+    d.map(|c| c / norm)
+}
+
 /// A direction at angle acos(`cos_theta`) from unit `axis`, at the azimuth whose cosine and sine
 /// are `cos_phi`, `sin_phi` (orthonormal basis of Duff et al. 2017, branch-free).
 #[inline]

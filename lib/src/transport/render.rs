@@ -13,7 +13,7 @@
 //! per-voxel target standard error stop the work evenly.
 
 use super::medium::{Medium, clearance_map};
-use super::optics::{diffuse_fresnel_external, fresnel, rotate_about, sample_azimuth};
+use super::optics::{diffuse_fresnel_external, fresnel, refract_at_axis_face, rotate_about, sample_azimuth};
 use super::walk::{Fate, WalkStats, walk};
 use crate::materials::{CHANNELS, Materials};
 use crate::rng::Pcg32;
@@ -155,17 +155,9 @@ pub fn sample(medium: &Medium, v: [i64; 3], faces: u8, rng: &mut Pcg32, stats: &
     let mut inward = [0.0; 3];
     inward[axis] = if positive { -1.0 } else { 1.0 };
     let cos_theta = rng.uniform().sqrt();
-    let mut d = rotate_about(inward, cos_theta, sample_azimuth(rng));
+    let d = rotate_about(inward, cos_theta, sample_azimuth(rng));
     let (f, cos_t) = fresnel(cos_theta, 1.0, medium.ior);
-    let eta = 1.0 / medium.ior;
-    for a in 0..3 {
-        if a != axis {
-            d[a] *= eta;
-        }
-    }
-    d[axis] = cos_t.copysign(inward[axis]);
-    let norm = d.iter().map(|c| c * c).sum::<f64>().sqrt();
-    d = d.map(|c| c / norm);
+    let d = refract_at_axis_face(d, axis, 1.0 / medium.ior, cos_t, inward[axis]);
     let fate = walk(medium, v, p, d, rng, stats);
     let score = match fate {
         Fate::Escaped { .. } => 1.0 - f,

@@ -10,7 +10,7 @@
 //! roulette and no cap on its length.
 
 use super::medium::Medium;
-use super::optics::{fresnel, rotate_about, sample_azimuth, sample_hg_cos};
+use super::optics::{fresnel, refract_at_axis_face, rotate_about, sample_azimuth, sample_hg_cos};
 use crate::rng::Pcg32;
 
 /// How a walk ended.
@@ -238,17 +238,7 @@ fn cross_face(
             w.set_direction(d);
             return None;
         }
-        // Refraction: tangential components scale by n_i/n_t, the normal one becomes cos_t.
-        let eta = n_i / n_t;
-        let mut d = w.d;
-        for a in 0..3 {
-            if a != axis {
-                d[a] *= eta;
-            }
-        }
-        d[axis] = cos_t.copysign(d[axis]);
-        let norm = d.iter().map(|c| c * c).sum::<f64>().sqrt();
-        w.set_direction(d.map(|c| c / norm));
+        w.set_direction(refract_at_axis_face(w.d, axis, n_i / n_t, cos_t, w.d[axis]));
     }
     if !inside {
         return Some(Fate::Escaped { face: 2 * axis + positive as usize });
