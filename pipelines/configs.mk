@@ -21,9 +21,12 @@ REPNET_BUDGET ?= $(REPNET_BUDGET_$(QUALITY))
 
 STAGE = $(BIN)/stage run --log $(@D)/stages.jsonl --name
 
+## config-a|b|c VOLUME=v [QUALITY=draft] [RPNN_MODEL=DIR] -- box / Gaussian / representation-network stencils -> RPNN
+## a config reruns when its inputs or its settings change (out/v/config-x/settings.txt)
 config-a: $(OUT)/config-a/appearance.vdb $(OUT)/config-a/appearance.png
 config-b: $(OUT)/config-b/appearance.vdb $(OUT)/config-b/appearance.png
 config-c: $(OUT)/config-c/appearance.vdb $(OUT)/config-c/appearance.png
+## config-d VOLUME=v [QUALITY=draft] [SPP=n] -- Monte Carlo ground truth: out/v/config-d/
 config-d: $(OUT)/config-d/appearance.vdb $(OUT)/config-d/appearance.png
 .PHONY: config-b-tuned config-c-tuned
 
@@ -84,7 +87,9 @@ $(OUT)/config-c/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyram
 # stencils, and C's representation-network stencils (kept by config-c as repnet-stencils_*.npy, the
 # expensive part) through m34 fine-tuned on representation-network stencils (pipelines/models.mk).
 # config-c-tuned's log lists C's stages that it reuses, so its time is that of the whole pipeline.
+## config-b-tuned VOLUME=v -- B's Gaussian stencils through m34 fine-tuned on Gaussian stencils (m34-gauss)
 config-b-tuned: $(OUT)/config-b-tuned/appearance.vdb $(OUT)/config-b-tuned/appearance.png
+## config-c-tuned VOLUME=v -- C's representation-network stencils through m34 fine-tuned on them (m34-repnet)
 config-c-tuned: $(OUT)/config-c-tuned/appearance.vdb $(OUT)/config-c-tuned/appearance.png
 
 $(OUT)/config-b-tuned/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyramid-gauss.npy $(RPNN_MODEL_GAUSS)/weights.safetensors | build

@@ -8,11 +8,13 @@ ifeq ($(VOLUME_FILE),)
   endif
 endif
 
+## volumes -- the five generated volumes in data/volumes/
 volumes: $(foreach v,$(GENERATED_VOLUMES),data/volumes/$(v).npy)
 
 data/volumes/%.npy: | build
 	$(BIN)/make-volumes --only $* --out-dir data/volumes --quiet
 
+## pyramid VOLUME=v KERNEL=gauss|box -- out/v/pyramid-KERNEL.npy
 pyramid: $(OUT)/pyramid-$(KERNEL).npy
 
 $(OUT)/pyramid-%.npy: $(VOLUME_FILE) | build
@@ -20,6 +22,7 @@ $(OUT)/pyramid-%.npy: $(VOLUME_FILE) | build
 	@mkdir -p $(OUT)
 	$(BIN)/blur-pyramid --volume $(VOLUME_FILE) --kernel $* --quiet -o $@
 
+## surface VOLUME=v -- out/v/{positions,faces,normals}.npy
 surface: $(OUT)/positions.npy
 
 $(OUT)/positions.npy: $(VOLUME_FILE) | build

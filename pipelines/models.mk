@@ -39,6 +39,7 @@ RPNN_FINETUNE_DATA := $(foreach s,$(wordlist 1,2,$(RPNN_TRAINING_SETS)),--data $
 
 .PHONY: rpnn-model rpnn-model-resume rpnn-curves rpnn-model-gauss rpnn-model-repnet training-repnets rpnn-heldout rpnn-training-set
 
+## rpnn-training-set -- the appearance model's training set: 8 parts of 40 volumes in out/training/ (make -j2 for two at once)
 rpnn-training-set: $(addsuffix /manifest.json,$(RPNN_TRAINING_SETS))
 
 $(RPNN_TRAINING)/part-%/manifest.json: | build
@@ -47,17 +48,21 @@ $(RPNN_TRAINING)/part-%/manifest.json: | build
 # m34 from the reference initialisation: box stencils, the RPNN_LOSS loss, Adam at 1e-3 falling on
 # a cosine to 1e-5 over RPNN_EPOCHS epochs; then its learning curves. An interrupted run continues
 # with `make rpnn-model-resume`, to the same weights.
+## rpnn-model -- the training set and the appearance model data/models/m34 (with its learning curves)
 rpnn-model: rpnn-training-set | build
 	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --loss $(RPNN_LOSS) --epochs $(RPNN_EPOCHS) --cosine-epochs $(RPNN_EPOCHS) --seed 1 --quiet -o data/models/m34
 	$(MAKE) --no-print-directory rpnn-curves
 
+## rpnn-model-resume -- continue an interrupted make rpnn-model from its latest checkpoint (same weights as one run)
 rpnn-model-resume: rpnn-training-set | build
 	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --resume data/models/m34 --epochs $(RPNN_EPOCHS) --quiet
 	$(MAKE) --no-print-directory rpnn-curves
 
+## rpnn-curves -- the learning curves of data/models/m34: docs/images/m34-learning-curves.png
 rpnn-curves: | build
 	$(BIN)/picture curves --log data/models/m34/log.jsonl --y train_rmse,validation_rmse,train_de2000,validation_de2000 -o docs/images/m34-learning-curves.png
 
+## rpnn-model-gauss -- m34 fine-tuned on the training set's Gaussian stencils: data/models/m34-gauss
 rpnn-model-gauss: rpnn-training-set | build
 	$(BIN)/train-rpnn $(RPNN_FINETUNE_DATA) --loss $(RPNN_LOSS) --source gauss --init $(RPNN_MODEL) --epochs $(FINETUNE_EPOCHS) --learning-rate $(FINETUNE_LR) --seed 1 --quiet -o $(RPNN_MODEL_GAUSS)
 
@@ -70,6 +75,7 @@ RPNN_REPNET_SET := $(RPNN_TRAINING)/repnet-subset
 $(RPNN_REPNET_SET)/manifest.json: | build
 	$(BIN)/make-training-set --count $(RPNN_REPNET_VOLUMES) --samples-per-volume $(RPNN_SAMPLES_PER_VOLUME) --spp $(RPNN_SPP) --seed 1 --quiet -o $(@D)
 
+## training-repnets -- one representation network per channel and training volume: out/training-repnets/
 training-repnets: $(RPNN_REPNET_SET)/manifest.json | build
 	@mkdir -p $(TRAINING_REPNETS)
 	for v in $(RPNN_REPNET_SET)/volumes/*.npy; do \
@@ -82,6 +88,7 @@ training-repnets: $(RPNN_REPNET_SET)/manifest.json | build
 	  rm -f $(TRAINING_REPNETS)/$$id-pyramid.npy $(TRAINING_REPNETS)/$$id-pyramid.json; \
 	done
 
+## rpnn-model-repnet -- m34 fine-tuned on representation-network stencils (trains training-repnets first)
 rpnn-model-repnet: training-repnets | build
 	$(BIN)/train-rpnn --data $(RPNN_REPNET_SET) --loss $(RPNN_LOSS) --source repnet --repnet-models $(TRAINING_REPNETS) --init $(RPNN_MODEL) --epochs $(FINETUNE_EPOCHS) --learning-rate $(FINETUNE_LR) --seed 1 --quiet -o $(RPNN_MODEL_REPNET)
 
@@ -89,6 +96,7 @@ rpnn-model-repnet: training-repnets | build
 $(RPNN_HELDOUT)/manifest.json: | build
 	$(BIN)/make-training-set --count 24 --seed 2 --first 1000 --samples-per-volume 600 --spp 256 --quiet -o $(RPNN_HELDOUT)
 
+## rpnn-heldout -- the models' error on 24 held-out volumes (another seed) against Monte Carlo
 rpnn-heldout: $(RPNN_HELDOUT)/manifest.json | build
 	$(BIN)/eval-rpnn --data $(RPNN_HELDOUT) --model $(RPNN_MODEL) --source box --json $(RPNN_HELDOUT)/eval-m34-box.json --quiet
 	$(BIN)/eval-rpnn --data $(RPNN_HELDOUT) --model $(RPNN_MODEL) --source gauss --json $(RPNN_HELDOUT)/eval-m34-gauss.json --quiet
@@ -119,5 +127,6 @@ $(RPNN_STUDY)/high-mse/weights.safetensors: $(RPNN_STUDY)/high/manifest.json | b
 	$(BIN)/train-rpnn --data $(RPNN_STUDY)/high --epochs 8 --cosine-epochs 8 --seed 1 --quiet -o $(@D)
 $(RPNN_STUDY)/%/heldout.json: $(RPNN_STUDY)/%/weights.safetensors $(RPNN_HELDOUT)/manifest.json | build
 	$(BIN)/eval-rpnn --data $(RPNN_HELDOUT) --model $(<D) --json $@ --quiet > $(@D)/heldout.md
+## rpnn-study -- spp against voxels at equal Monte Carlo time, and the losses, scored on the held-out set
 rpnn-study: $(foreach m,$(RPNN_STUDY_MODELS),$(RPNN_STUDY)/$(m)/heldout.json)
 	@for m in $(RPNN_STUDY_MODELS); do printf '%s\t' $$m; tail -1 $(RPNN_STUDY)/$$m/heldout.md; done

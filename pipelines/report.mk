@@ -17,6 +17,7 @@ REPORT_VOLUMES ?= $(GENERATED_VOLUMES)
 REPORT_IMAGES  ?= docs/report
 REPORT_COMMA   := ,
 
+## compare VOLUME=v -- Tables 5.9, 5.10, A/B/C vs D, speed against error, ΔE maps: out/v/compare.{json,md,png}
 compare: $(OUT)/compare.json $(OUT)/compare.png
 
 # log.json is written together with appearance.npy (finish-config in configs.mk).
@@ -54,6 +55,7 @@ $(OUT)/sides.png: $(foreach c,$(SIDES_CONFIGS),$(OUT)/config-$(c)/appearance.npy
 # if any comparison did. Only the first line runs under `make -n` (it calls $(MAKE), which then
 # only prints); the report itself is a separate line so that `make -n report` writes nothing.
 REPORT_FAILED := out/.report-failed
+## report -- compare for all five volumes and REPORT.md (pictures in docs/report/)
 report: | build
 	@mkdir -p out && rm -f $(REPORT_FAILED); \
 	for v in $(REPORT_VOLUMES); do \
