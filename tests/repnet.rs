@@ -422,7 +422,7 @@ fn bad_input_fails_cleanly() {
     assert_fails_cleanly(
         EXE,
         &["query", "--model", s(&model), "--positions", s(&pos), "--level", "0", "-o", s(&q)],
-        "outside the grid",
+        "out of range",
         Some(&q),
     );
     std::fs::write(model.join("weights.safetensors"), b"garbage").unwrap();

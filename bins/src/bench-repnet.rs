@@ -8,6 +8,7 @@ use clap::Parser;
 use printvol::log::{Log, run_tool};
 use printvol::repnet::data::{Channel, image_data, pyramid_data};
 use printvol::repnet::{Config, Domain, GridData, Model, SamplePlan, TrainOptions, stencil_region, train};
+use printvol::surface::Positions;
 use printvol::{Error, Result};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
@@ -89,13 +90,11 @@ fn make_edge(dir: &Path) -> Result<(PathBuf, PathBuf)> {
 
 /// The per-level stencil region of the surface voxels in `path`.
 fn region_of(path: &Path, data: &GridData) -> Result<Vec<Vec<u32>>> {
-    let p = printvol::io::npy::read_array_shaped::<i32>(path, &[None, Some(3)])?;
     let shape = [data.shape[0], data.shape[1], data.shape[2]];
-    let centres: Vec<[usize; 3]> = p
-        .data
-        .chunks_exact(3)
-        .filter(|r| r.iter().zip(&shape).all(|(&i, &n)| i >= 0 && (i as usize) < n))
-        .map(|r| [r[0] as usize, r[1] as usize, r[2] as usize])
+    let centres: Vec<[usize; 3]> = Positions::read(path, None)?
+        .indices()
+        .into_iter()
+        .filter(|p| p.iter().zip(&shape).all(|(&i, &n)| i < n))
         .collect();
     if centres.is_empty() {
         return Err(Error::format(path, "no surface voxels inside the volume"));

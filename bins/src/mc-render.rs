@@ -4,7 +4,7 @@ use clap::Parser;
 use printvol::io::npy::{read_array_shaped, write_array};
 use printvol::log::{Log, run_tool};
 use printvol::materials::Materials;
-use printvol::surface::{FaceSet, exposed_by_flood};
+use printvol::surface::{FaceSet, Positions, exposed_by_flood};
 use printvol::transport::{RenderSettings, RenderSidecar, render};
 use printvol::volume::Volume;
 use printvol::{Error, Result};
@@ -69,15 +69,7 @@ fn main() -> std::process::ExitCode {
         let log = Log::new("mc-render", args.quiet);
         let materials = Materials::load_or_default(args.materials.as_deref())?;
         let volume = Volume::load_checked(&args.volume, &materials)?;
-        let positions = read_array_shaped::<i32>(&args.positions, &[None, Some(3)])?;
-        let positions: Vec<[i32; 3]> = positions.data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-        let in_volume = |p: &[i32; 3]| (0..3).all(|a| p[a] >= 0 && (p[a] as usize) < volume.shape[a]);
-        if let Some(bad) = positions.iter().position(|p| !in_volume(p)) {
-            return Err(Error::format(
-                &args.positions,
-                format!("position {bad} {:?} is outside the volume {:?}", positions[bad], volume.shape),
-            ));
-        }
+        let positions = Positions::read(&args.positions, Some(volume.shape))?.rows;
         let faces: Vec<u8> = match &args.faces {
             Some(path) => read_array_shaped::<u8>(path, &[Some(positions.len())])?.data,
             None => {

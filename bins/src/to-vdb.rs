@@ -1,8 +1,9 @@
 //! `to-vdb`: appearance, positions or any grid from `.npy` into an OpenVDB file.
 
 use clap::{ArgGroup, Parser};
-use printvol::io::npy::{Array, read_array, read_array_shaped};
+use printvol::io::npy::{Array, read_array};
 use printvol::log::{Log, run_tool};
+use printvol::surface::Positions;
 use printvol::vdb::{Compression, Grid, GridBuilder, Transform, VdbValue, VdbWriter};
 use printvol::volume::Volume;
 use printvol::{Error, Result};
@@ -198,30 +199,14 @@ fn layout(args: &Args, values: &Array<f32>, fit: Option<(&Path, [usize; 3])>) ->
                 ));
             }
         };
-        let p = read_array_shaped::<i32>(ppath, &[None, Some(3)])?;
-        if p.shape[0] != shape[0] {
+        let p = Positions::read(ppath, fit.map(|(_, dims)| dims))?;
+        if p.len() != shape[0] {
             return Err(Error::format(
                 vpath,
-                format!("{} rows of values but {} positions in {}", shape[0], p.shape[0], ppath.display()),
+                format!("{} rows of values but {} positions in {}", shape[0], p.len(), ppath.display()),
             ));
         }
-        let mut positions = Vec::with_capacity(p.shape[0]);
-        for (row, zyx) in p.data.chunks_exact(3).enumerate() {
-            let outside = match fit {
-                Some((_, dims)) => zyx.iter().zip(dims).any(|(&c, n)| c < 0 || c as usize >= n),
-                None => zyx.iter().any(|&c| c < 0),
-            };
-            if outside {
-                let why = fit.map_or("indices must be >= 0".to_string(), |(like, dims)| {
-                    format!("outside the volume {} of shape (z, y, x) {dims:?}", like.display())
-                });
-                return Err(Error::format(
-                    ppath,
-                    format!("row {row}: position (z, y, x) {zyx:?} is out of range: {why}"),
-                ));
-            }
-            positions.push([zyx[2], zyx[1], zyx[0]]);
-        }
+        let positions = p.rows.iter().map(|zyx| [zyx[2], zyx[1], zyx[0]]).collect();
         return Ok(Layout::Sparse { positions, components });
     }
     match *shape {

@@ -2,10 +2,11 @@
 
 use clap::{Args as ClapArgs, Parser, Subcommand};
 use printvol::io::npy::{read_array_shaped, write_array};
-use printvol::log::{Log, run_tool};
+use printvol::log::{Log, run_tool_naming};
 use printvol::repnet::data::{Channel, image_data, pyramid_data};
 use printvol::repnet::train::{LevelMetrics, level_metrics, subsample};
 use printvol::repnet::{Config, Domain, GridData, Model, SamplePlan, TrainOptions, stencil_region, train};
+use printvol::surface::Positions;
 use printvol::{Error, Result};
 use serde_json::{Value, json};
 use std::io::Write;
@@ -244,23 +245,19 @@ fn read_region(path: &Path, data: &GridData) -> Result<Vec<Vec<u32>>> {
     if data.shape.len() != 3 {
         return Err(Error::invalid("--surface needs a volume"));
     }
-    let p = read_array_shaped::<i32>(path, &[None, Some(3)])?;
     let shape = [data.shape[0], data.shape[1], data.shape[2]];
-    let mut centres = Vec::with_capacity(p.shape[0]);
-    for (k, row) in p.data.chunks_exact(3).enumerate() {
-        if row.iter().zip(&shape).any(|(&i, &n)| i < 0 || i as usize >= n) {
-            return Err(Error::format(path, format!("row {k}: position {row:?} is outside the volume {shape:?}")));
-        }
-        centres.push([row[0] as usize, row[1] as usize, row[2] as usize]);
-    }
+    let centres = Positions::read(path, Some(shape))?.indices();
     if centres.is_empty() {
         return Err(Error::format(path, "no surface voxels"));
     }
     Ok(stencil_region(shape, &centres, data.levels()))
 }
 
+/// The library settings this tool's flags set, for its error messages.
+const FLAGS: &[(&str, &str)] = &[("levels", "--levels")];
+
 fn main() -> ExitCode {
-    run_tool(|| match Cli::parse().command {
+    run_tool_naming(FLAGS, || match Cli::parse().command {
         Command::Params { config } => {
             let c = Config::read(&config)?;
             let dims = c.dims_or(if c.output_dimensions == 3 { 2 } else { 3 });
@@ -367,23 +364,30 @@ fn main() -> ExitCode {
                 return Err(Error::invalid(format!("--level {level}: the model has levels 0…{}", m.levels() - 1)));
             }
             let d = m.dims();
-            let p = read_array_shaped::<i32>(&positions, &[None, Some(d)])?;
-            for (k, &i) in p.data.iter().enumerate() {
-                if i < 0 || i as usize >= m.domain.shape[k % d] {
-                    return Err(Error::format(
-                        &positions,
-                        format!(
-                            "row {}: position {:?} is outside the grid {:?}",
-                            k / d,
-                            &p.data[k / d * d..k / d * d + d],
-                            m.domain.shape
-                        ),
-                    ));
+            let cells: Vec<i32> = if let [z, y, x] = m.domain.shape[..] {
+                // Voxels of a volume: surface positions.
+                Positions::read(&positions, Some([z, y, x]))?.rows.concat()
+            } else {
+                // Pixels of an image, (N, 2).
+                let p = read_array_shaped::<i32>(&positions, &[None, Some(d)])?;
+                for (k, &i) in p.data.iter().enumerate() {
+                    if i < 0 || i as usize >= m.domain.shape[k % d] {
+                        return Err(Error::format(
+                            &positions,
+                            format!(
+                                "row {}: position {:?} is out of range: outside the grid {:?}",
+                                k / d,
+                                &p.data[k / d * d..k / d * d + d],
+                                m.domain.shape
+                            ),
+                        ));
+                    }
                 }
-            }
-            let cells: Vec<i64> = p.data.iter().map(|&i| i as i64).collect();
+                p.data
+            };
+            let cells: Vec<i64> = cells.iter().map(|&i| i as i64).collect();
             let values = m.query_cells(&cells, level);
-            write_array(&output, &[p.shape[0], m.outputs()], &values)
+            write_array(&output, &[cells.len() / d, m.outputs()], &values)
         }
         Command::Render { model, level, output } => {
             let m = Model::load(&model)?;

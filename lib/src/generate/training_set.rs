@@ -14,7 +14,7 @@ use crate::io::json::write_json;
 use crate::io::npy::write_array;
 use crate::materials::Materials;
 use crate::rng::{Pcg32, splitmix64};
-use crate::surface;
+use crate::surface::{self, Positions};
 use crate::transport::{RenderSettings, render};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -171,8 +171,7 @@ impl TrainingSetSettings {
         let file = |suffix: &str| format!("{}_{suffix}.npy", tv.id);
         let flat = |rows: &[[f32; 3]]| rows.iter().flatten().copied().collect::<Vec<f32>>();
         let path = |name: &str| dir.join(name);
-        let flat_positions: Vec<i32> = positions.iter().flatten().copied().collect();
-        write_array(&path(&file("positions")), &[k, 3], &flat_positions)?;
+        Positions::write(&path(&file("positions")), &positions)?;
         write_array(&path(&file("faces")), &[k], &faces)?;
         write_array(&path(&file("stderr")), &[k, 3], &flat(&appearance.stderr))?;
         write_array(&path(&file("appearance")), &[k, 3], &flat(&appearance.mean))?;

@@ -6,6 +6,7 @@ use super::colormap::{GREY, material_colour};
 use crate::io::npy::read_array_shaped;
 use crate::io::png::Rgb8;
 use crate::metrics::color::linear_to_srgb8;
+use crate::surface::Positions;
 use crate::volume::Volume;
 use crate::{Error, Result};
 use std::fmt;
@@ -155,24 +156,9 @@ impl SurfaceVoxels {
     /// `volume_path`; a position outside the volume is an error naming the positions file.
     pub fn load(positions_path: &Path, volume_path: &Path) -> Result<SurfaceVoxels> {
         let volume = Volume::load(volume_path)?;
-        let positions = read_array_shaped::<i32>(positions_path, &[None, Some(3)])?;
         let shape = volume.shape;
-        let mut out = Vec::with_capacity(positions.shape[0]);
-        for (row, p) in positions.data.chunks_exact(3).enumerate() {
-            let inside = p.iter().zip(&shape).all(|(&i, &s)| i >= 0 && (i as usize) < s);
-            if !inside {
-                return Err(Error::format(
-                    positions_path,
-                    format!(
-                        "position {row} = {p:?} (z, y, x) is outside the volume {} of shape {shape:?}",
-                        volume_path.display()
-                    ),
-                ));
-            }
-            out.push([p[0] as usize, p[1] as usize, p[2] as usize]);
-        }
         Ok(SurfaceVoxels {
-            positions: out,
+            positions: Positions::read(positions_path, Some(shape))?.indices(),
             shape,
             voxel_zyx: volume.voxel_size_zyx(),
             positions_path: positions_path.to_path_buf(),

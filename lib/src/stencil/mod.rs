@@ -41,6 +41,7 @@ pub use read::StencilReader;
 use crate::filters::pyramid::LEVELS;
 use crate::io::npy::{self, NpyBlockWriter};
 use crate::materials::CHANNELS;
+use crate::surface::Positions;
 use crate::{Error, Result};
 use indicatif::ProgressBar;
 use rayon::prelude::*;
@@ -108,31 +109,13 @@ impl StencilFiles {
     }
 }
 
-/// Reads surface positions: int32 (N, 3) (z, y, x), N ≥ 1, every one inside `shape`.
+/// Reads surface positions ([`Positions::read`] against `shape`), N ≥ 1, as array indices.
 pub fn read_positions(path: &Path, shape: [usize; 3]) -> Result<Vec<[usize; 3]>> {
-    let array = npy::read_array_shaped::<i32>(path, &[None, Some(3)])?;
-    if array.shape[0] == 0 {
+    let positions = Positions::read(path, Some(shape))?;
+    if positions.is_empty() {
         return Err(Error::format(path, "no positions (the array is empty)"));
     }
-    array
-        .data
-        .chunks_exact(3)
-        .enumerate()
-        .map(|(i, p)| {
-            let inside = (0..3).all(|a| p[a] >= 0 && (p[a] as usize) < shape[a]);
-            if inside {
-                Ok([p[0] as usize, p[1] as usize, p[2] as usize])
-            } else {
-                Err(Error::format(
-                    path,
-                    format!(
-                        "position {i} (z, y, x) = ({}, {}, {}) is outside the volume of shape {shape:?}",
-                        p[0], p[1], p[2]
-                    ),
-                ))
-            }
-        })
-        .collect()
+    Ok(positions.indices())
 }
 
 /// Voxels per block handed to the workers and written to disk at once (35 kB each, 18 MB a block).
@@ -187,8 +170,8 @@ pub fn write_stencils(
         }
     })?;
     writer.finish()?;
-    let flat: Vec<i32> = positions.iter().flat_map(|p| p.map(|v| v as i32)).collect();
-    let rest = npy::write_array(&files.positions, &[n, 3], &flat).and_then(|()| {
+    let rows: Vec<[i32; 3]> = positions.iter().map(|p| p.map(|v| v as i32)).collect();
+    let rest = Positions::write(&files.positions, &rows).and_then(|()| {
         let dims: Vec<i64> = shape.iter().map(|&d| d as i64).collect();
         npy::write_array(&files.out_shape, &[3], &dims)
     });

@@ -2,7 +2,7 @@
 //! in memory), checking its header, its length and that every value is finite.
 
 use super::{StencilFiles, VALUES_PER_VOXEL, stencils_shape};
-use crate::io::npy;
+use crate::surface::Positions;
 use crate::{Error, Result};
 use std::fs::File;
 use std::io::{BufReader, Read};
@@ -45,11 +45,11 @@ impl StencilReader {
             ));
         }
         if files.positions.exists() {
-            let positions = npy::read_array_shaped::<i32>(&files.positions, &[None, Some(3)])?;
-            if positions.shape[0] != n {
+            let positions = Positions::read(&files.positions, None)?;
+            if positions.len() != n {
                 return Err(Error::format(
                     &files.positions,
-                    format!("{} positions for {n} stencils in {}", positions.shape[0], path.display()),
+                    format!("{} positions for {n} stencils in {}", positions.len(), path.display()),
                 ));
             }
         }

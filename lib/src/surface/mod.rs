@@ -18,9 +18,11 @@
 
 mod exterior;
 mod normals;
+mod positions;
 
 pub use exterior::{exposed_by_flood, exposed_by_raymarch, exterior_air};
 pub use normals::{TRUNCATE, outward_normals};
+pub use positions::Positions;
 
 use crate::io::npy;
 use crate::materials::AIR;
@@ -227,9 +229,8 @@ impl Surface {
     /// files are removed, so the folder never holds a mixture of two runs.
     pub fn save(&self, dir: &Path) -> Result<()> {
         let n = self.len();
-        let positions: Vec<i32> = self.positions.iter().flatten().copied().collect();
         let normals: Vec<f32> = self.normals.iter().flatten().copied().collect();
-        let result = npy::write_array(&dir.join(POSITIONS_FILE), &[n, 3], &positions)
+        let result = Positions::write(&dir.join(POSITIONS_FILE), &self.positions)
             .and_then(|()| npy::write_array(&dir.join(FACES_FILE), &[n], &self.faces))
             .and_then(|()| npy::write_array(&dir.join(NORMALS_FILE), &[n, 3], &normals));
         if result.is_err() {
