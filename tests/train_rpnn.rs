@@ -382,7 +382,7 @@ fn fine_tuning_sources_match_the_pipeline_stencils() {
     assert_fails_cleanly(
         EXE,
         &["--data", s(set()), "--repnet-models", s(&models), "-o", s(&t.join("y"))],
-        "only used by --source repnet",
+        "--repnet-models (representation networks): only representation-network stencils use them",
         Some(&t.join("y")),
     );
 }

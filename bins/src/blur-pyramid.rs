@@ -3,7 +3,7 @@
 use clap::{Parser, ValueEnum};
 use printvol::filters::pyramid::{Kernel, PyramidSettings, PyramidSidecar, block_offset, build_pyramid, pyramid_shape};
 use printvol::io::{json::write_json, npy::NpyBlockWriter};
-use printvol::log::{Log, run_tool};
+use printvol::log::{Log, run_tool_naming};
 use printvol::materials::Materials;
 use printvol::volume::Volume;
 use serde_json::json;
@@ -47,7 +47,7 @@ struct Args {
 
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
-    run_tool(|| {
+    run_tool_naming(&[("Gaussian truncation", "--truncate")], || {
         let log = Log::new("blur-pyramid", args.quiet);
         let materials = Materials::load_or_default(args.materials.as_deref())?;
         let volume = Volume::load_checked(&args.volume, &materials)?;

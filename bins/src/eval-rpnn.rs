@@ -4,7 +4,7 @@
 use clap::Parser;
 use printvol::io::json::write_json;
 use printvol::io::npy::read_array_shaped;
-use printvol::log::{Log, run_tool};
+use printvol::log::{Log, run_tool_naming};
 use printvol::materials::CHANNELS;
 use printvol::rpnn;
 use printvol::rpnn::dataset::{Dataset, Errors, SourceCache, StencilInput};
@@ -68,9 +68,13 @@ fn group_errors(name: &Path, truth: Vec<f32>, prediction: Vec<f32>, stderr: Opti
     }))
 }
 
+/// The library settings this tool's flags set, for its error messages.
+const FLAGS: &[(&str, &str)] =
+    &[("stencil source", "--source"), ("representation networks", "--repnet-models"), ("training sets", "--data")];
+
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
-    run_tool(|| run(&args))
+    run_tool_naming(FLAGS, || run(&args))
 }
 
 fn run(args: &Args) -> Result<()> {

@@ -2,7 +2,7 @@
 
 use clap::Parser;
 use printvol::io::json::write_json;
-use printvol::log::run_tool;
+use printvol::log::run_tool_naming;
 use printvol::metrics::{Options, compare_files};
 use std::path::PathBuf;
 
@@ -40,9 +40,12 @@ struct Args {
     quiet: bool,
 }
 
+/// The library settings this tool's flags set, for its error messages.
+const FLAGS: &[(&str, &str)] = &[("PSNR range", "--range")];
+
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
-    run_tool(|| {
+    run_tool_naming(FLAGS, || {
         let options = Options { range: args.range, exclude_empty: args.exclude_empty };
         let report = compare_files(&args.reference, &args.prediction, &options)?;
         let json = report.to_json();

@@ -2,7 +2,7 @@
 
 use clap::{Parser, Subcommand};
 use printvol::io::png::write_png;
-use printvol::log::run_tool;
+use printvol::log::run_tool_naming;
 use printvol::picture::charts::{self, FieldSelection};
 use printvol::picture::figures::{self, CompareOptions, Labelled};
 use printvol::picture::view::{self, Side};
@@ -198,9 +198,21 @@ enum Command {
     },
 }
 
+/// The library settings this tool's flags set, for its error messages.
+const FLAGS: &[(&str, &str)] = &[
+    ("minimum panel size", "--min-size"),
+    ("configs", "--config"),
+    ("ΔE2000 scale", "--de-max"),
+    ("sides", "--sides"),
+    ("plotted fields", "--y"),
+    ("logarithmic fields", "--log-y"),
+    ("panel labels", "--label"),
+    ("pixel size", "--pixel-mm"),
+];
+
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
-    run_tool(|| {
+    run_tool_naming(FLAGS, || {
         let (image, output) = match args.command {
             Command::Surface { values, positions, shape_like, axis, pixel_mm, output } => {
                 (view::surface(&values, &positions, &shape_like, axis, pixel_mm)?, output)

@@ -3,7 +3,7 @@
 
 use clap::Parser;
 use printvol::evaluation::summary::this_machine;
-use printvol::log::{Log, run_tool};
+use printvol::log::{Log, run_tool_naming};
 use printvol::nn::adam::Adam;
 use printvol::rpnn::checkpoint::{
     CHECKPOINT_DIR, CheckpointState, DataIdentity, STATE_FILE, load_checkpoint, save_checkpoint,
@@ -113,9 +113,25 @@ const DEFAULT_EPOCHS: usize = 10;
 const DEFAULT_VALIDATION_FRACTION: f64 = 0.1;
 const DEFAULT_MIN_LEARNING_RATE: f64 = 1e-5;
 
+/// The library settings this tool's flags set, for its error messages.
+const FLAGS: &[(&str, &str)] = &[
+    ("loss", "--loss"),
+    ("epochs", "--epochs"),
+    ("batch size", "--batch-size"),
+    ("learning rate", "--learning-rate"),
+    ("cosine schedule", "--cosine-epochs/--min-learning-rate"),
+    ("time budget", "--time-budget"),
+    ("memory budget", "--memory-budget-mib"),
+    ("evaluation voxels", "--eval-voxels"),
+    ("stencil source", "--source"),
+    ("representation networks", "--repnet-models"),
+    ("training sets", "--data"),
+    ("validation fraction", "--validation-fraction"),
+];
+
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
-    run_tool(|| run(&args))
+    run_tool_naming(FLAGS, || run(&args))
 }
 
 /// The settings the command line asks for, defaults filled in.

@@ -71,10 +71,18 @@ pub fn reset_peak_rss() -> bool {
 
 /// Runs a tool's body and turns an error into `error: …` on standard error and exit code 1.
 pub fn run_tool(body: impl FnOnce() -> crate::Result<()>) -> std::process::ExitCode {
+    run_tool_naming(&[], body)
+}
+
+/// [`run_tool`] for a tool whose flags set library settings: an [`Error::Setting`] is reported
+/// with the tool's flag for it, from `flags` of (setting, flag) pairs.
+///
+/// [`Error::Setting`]: crate::Error::Setting
+pub fn run_tool_naming(flags: &[(&str, &str)], body: impl FnOnce() -> crate::Result<()>) -> std::process::ExitCode {
     match body() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e}");
+            eprintln!("error: {}", e.naming_flags(flags));
             std::process::ExitCode::FAILURE
         }
     }

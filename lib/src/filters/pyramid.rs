@@ -150,7 +150,7 @@ pub fn build_pyramid(
         return Err(Error::invalid("cannot build a pyramid of an empty volume"));
     }
     if !(settings.truncate > 0.0 && settings.truncate.is_finite()) {
-        return Err(Error::invalid(format!("truncate must be positive, got {}", settings.truncate)));
+        return Err(Error::setting("Gaussian truncation", format!("must be a positive number of SDs, got {}", settings.truncate)));
     }
     let basis = Basis::for_volume(volume, materials, settings.kernel == Kernel::Box);
     let n = volume.len();

@@ -90,7 +90,7 @@ pub fn compare(inputs: &Inputs, options: &Options) -> Result<Report> {
     if let Some(range) = options.range
         && !(range.is_finite() && range > 0.0)
     {
-        return Err(Error::invalid(format!("--range must be a positive number, got {range}")));
+        return Err(Error::setting("PSNR range", format!("must be a positive number, got {range}")));
     }
     let reference_max = r.iter().fold(f64::NEG_INFINITY, |m, &v| m.max(v as f64));
     let (psnr_range, range_source) = match options.range {
@@ -132,7 +132,7 @@ pub fn compare(inputs: &Inputs, options: &Options) -> Result<Report> {
     if overall.elements == 0 {
         return Err(Error::format(
             &inputs.reference_path,
-            "every site is empty: nothing is left to compare after --exclude-empty",
+            "every site is empty: nothing is left to compare once the empty ones are dropped",
         ));
     }
 

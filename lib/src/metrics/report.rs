@@ -37,10 +37,10 @@ fn difference_json(d: &ColourDifference) -> Value {
 impl Report {
     pub fn range_description(&self) -> &'static str {
         match self.range_source {
-            RangeSource::Given => "given (--range)",
+            RangeSource::Given => "given",
             RangeSource::ColourData => "1 (colour data)",
             RangeSource::ReferenceMax => "the reference maximum",
-            RangeSource::Undefined => "undefined (reference maximum ≤ 0; give --range)",
+            RangeSource::Undefined => "undefined (reference maximum ≤ 0; give a range)",
         }
     }
 

@@ -4,9 +4,9 @@
 use super::colormap::{INK, LINE, PAPER, RED, viridis};
 use super::font::{GLYPH_HEIGHT, LINE_HEIGHT, draw_text, text_width};
 use super::plot::{Axes, draw_line, format_number, nice_ticks, padded_range};
-use crate::io::png::Rgb8;
 use super::view::{Projection, check_index, check_pixel_mm, field_slice, to_square_pixels, voxel_size_along};
 use crate::io::json::read_json;
+use crate::io::png::Rgb8;
 use crate::metrics::input::load_pair;
 use crate::metrics::layout::{COEFFICIENT_NAMES, Kind, Layout};
 use crate::volume::Volume;
@@ -227,10 +227,10 @@ fn field_value(line: &serde_json::Value, name: &str) -> Option<f64> {
 /// Fields may index arrays: `psnr[0]`.
 pub fn curves(log: &Path, x: &str, ys: &[String], log_y: &[String]) -> Result<Rgb8> {
     if ys.is_empty() {
-        return Err(Error::invalid("name at least one field to plot (--y)"));
+        return Err(Error::setting("plotted fields", "name at least one"));
     }
     if let Some(f) = log_y.iter().find(|f| !ys.contains(f)) {
-        return Err(Error::invalid(format!("--log-y {f} is not among the plotted fields {ys:?}")));
+        return Err(Error::setting("logarithmic fields", format!("{f} is not among the plotted fields {ys:?}")));
     }
     let text = std::fs::read_to_string(log).map_err(|e| Error::io(log, e))?;
     let mut series: Vec<Vec<(f64, f64)>> = vec![Vec::new(); ys.len()];
@@ -312,11 +312,10 @@ pub fn panel(items: &[(String, Rgb8)]) -> Rgb8 {
 /// [`panel`] of PNG files, `labels[i]` over `images[i]`.
 pub fn panel_of_files(labels: &[String], images: &[std::path::PathBuf]) -> Result<Rgb8> {
     if labels.len() != images.len() || images.is_empty() {
-        return Err(Error::invalid(format!(
-            "{} labels for {} images: give one --label per --image",
-            labels.len(),
-            images.len()
-        )));
+        return Err(Error::setting(
+            "panel labels",
+            format!("{} labels for {} images: give one label per image", labels.len(), images.len()),
+        ));
     }
     let items = labels
         .iter()

@@ -148,7 +148,7 @@ pub struct Figure<L> {
 
 fn check_min_size(min_size: usize) -> Result<()> {
     if min_size == 0 || min_size > 8192 {
-        return Err(Error::invalid(format!("--min-size must be 1 to 8192 pixels, got {min_size}")));
+        return Err(Error::setting("minimum panel size", format!("must be 1 to 8192 pixels, got {min_size}")));
     }
     Ok(())
 }
@@ -166,10 +166,10 @@ pub fn compare(
     options: &CompareOptions,
 ) -> Result<Figure<CompareLayout>> {
     if configs.is_empty() && reference.is_none() {
-        return Err(Error::invalid("nothing to draw: give --config LABEL=PATH (and --reference LABEL=PATH)"));
+        return Err(Error::setting("configs", "nothing to draw: give at least one config (and the reference)"));
     }
     if !(options.de_max.is_finite() && options.de_max > 0.0) {
-        return Err(Error::invalid(format!("--de-max must be positive, got {}", options.de_max)));
+        return Err(Error::setting("ΔE2000 scale", format!("its top must be positive, got {}", options.de_max)));
     }
     check_min_size(options.min_size)?;
     let voxels = SurfaceVoxels::load(positions, volume)?;
@@ -347,10 +347,10 @@ pub fn sides(
     title: Option<&str>,
 ) -> Result<Figure<SidesLayout>> {
     if configs.is_empty() {
-        return Err(Error::invalid("nothing to draw: give --config LABEL=PATH"));
+        return Err(Error::setting("configs", "nothing to draw: give at least one config"));
     }
     if sides.is_empty() {
-        return Err(Error::invalid("give at least one side (--sides +x,-x,+y,-y,+z)"));
+        return Err(Error::setting("sides", "give at least one of +x, -x, +y, -y, +z"));
     }
     check_min_size(min_size)?;
     let voxels = SurfaceVoxels::load(positions, volume)?;

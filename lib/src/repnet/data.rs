@@ -22,7 +22,7 @@ pub fn read_image(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
 /// The image at Gaussian blurs of `levels` (SD in pixels; nearest-edge boundary), (level, pixel, 3).
 pub fn image_data(path: &Path, levels: &[f64]) -> Result<GridData> {
     if levels.is_empty() || levels.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
-        return Err(Error::invalid("--levels must be SDs in pixels, each ≥ 0"));
+        return Err(Error::setting("levels", "must be SDs in pixels, each ≥ 0"));
     }
     let (h, w, pixels) = read_image(path)?;
     let cells = h * w;

@@ -114,15 +114,21 @@ pub enum StencilInput {
 }
 
 impl StencilInput {
-    /// The command lines' `--source box|gauss|repnet` with `--repnet-models DIR`.
+    /// The stencil source by name (box, gauss or repnet) with the representation networks' folder.
     pub fn from_args(source: &str, repnet_models: Option<&Path>) -> Result<StencilInput> {
         match (source, repnet_models) {
             ("box", None) => Ok(StencilInput::Box),
             ("gauss", None) => Ok(StencilInput::Gauss),
             ("repnet", Some(dir)) => Ok(StencilInput::Repnet(dir.to_path_buf())),
-            ("repnet", None) => Err(Error::invalid("--source repnet needs --repnet-models DIR")),
-            ("box" | "gauss", Some(_)) => Err(Error::invalid("--repnet-models is only used by --source repnet")),
-            (other, _) => Err(Error::invalid(format!("--source {other}: give box, gauss or repnet"))),
+            ("repnet", None) => {
+                Err(Error::setting("representation networks", "representation-network stencils need their folder"))
+            }
+            ("box" | "gauss", Some(_)) => {
+                Err(Error::setting("representation networks", "only representation-network stencils use them"))
+            }
+            (other, _) => {
+                Err(Error::setting("stencil source", format!("'{other}' is not a source: give box, gauss or repnet")))
+            }
         }
     }
 
@@ -222,7 +228,7 @@ impl Dataset {
         on_volume: &mut dyn FnMut(usize, usize),
     ) -> Result<Self> {
         if dirs.is_empty() {
-            return Err(Error::invalid("no training set given (--data DIR)"));
+            return Err(Error::setting("training sets", "none given"));
         }
         let sets = dirs.iter().map(|d| read_set(d)).collect::<Result<Vec<_>>>()?;
         let total: usize = sets.iter().map(|s| s.items.len()).sum();
@@ -304,7 +310,7 @@ impl Dataset {
     /// volumes; never all) as validation, by their split key.
     pub fn split(&mut self, fraction: f64) -> Result<()> {
         if !(0.0..1.0).contains(&fraction) {
-            return Err(Error::invalid("--validation-fraction must be in [0, 1)"));
+            return Err(Error::setting("validation fraction", "must be in [0, 1)"));
         }
         let n = self.volumes.len();
         let mut count = (fraction * n as f64).round() as usize;

@@ -65,7 +65,7 @@ impl Loss {
             "mse" => Ok(Loss::Mse),
             "srgb" => Ok(Loss::Srgb),
             "log" => Ok(Loss::Log),
-            other => Err(Error::invalid(format!("--loss {other}: give mse, srgb or log"))),
+            other => Err(Error::setting("loss", format!("'{other}' is not a loss: give mse, srgb or log"))),
         }
     }
 
@@ -164,28 +164,32 @@ impl Default for TrainOptions {
 impl TrainOptions {
     pub fn check(&self) -> Result<()> {
         if self.epochs == 0 {
-            return Err(Error::invalid("--epochs must be at least 1"));
+            return Err(Error::setting("epochs", "must be at least 1"));
         }
         if self.batch_size == 0 {
-            return Err(Error::invalid("--batch-size must be at least 1"));
+            return Err(Error::setting("batch size", "must be at least 1"));
         }
         if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
-            return Err(Error::invalid("--learning-rate must be a positive number"));
+            return Err(Error::setting("learning rate", "must be a positive number"));
         }
         if let Schedule::Cosine { epochs, floor } = self.schedule
             && (epochs == 0 || !(floor.is_finite() && floor >= 0.0 && floor <= self.learning_rate))
         {
-            return Err(Error::invalid(
-                "--cosine-epochs must be at least 1 and --min-learning-rate in [0, --learning-rate]",
+            return Err(Error::setting(
+                "cosine schedule",
+                "its length must be at least 1 epoch and its floor between 0 and the learning rate",
             ));
         }
         if let Some(s) = self.time_budget_s
             && !(s.is_finite() && s > 0.0)
         {
-            return Err(Error::invalid("--time-budget must be a positive number of seconds"));
+            return Err(Error::setting("time budget", "must be a positive number of seconds"));
         }
-        if self.memory_budget == 0 || self.eval_voxels == 0 {
-            return Err(Error::invalid("--memory-budget and --eval-voxels must be at least 1"));
+        if self.memory_budget == 0 {
+            return Err(Error::setting("memory budget", "must be at least 1 byte"));
+        }
+        if self.eval_voxels == 0 {
+            return Err(Error::setting("evaluation voxels", "must be at least 1"));
         }
         Ok(())
     }
@@ -330,10 +334,10 @@ pub fn train(
     }
     let first_epoch = progress.epochs_done + 1;
     if first_epoch > options.epochs {
-        return Err(Error::invalid(format!(
-            "nothing to do: the run already has {} epochs (give a larger --epochs)",
-            progress.epochs_done
-        )));
+        return Err(Error::setting(
+            "epochs",
+            format!("nothing to do: the run already has {} epochs (give a larger total)", progress.epochs_done),
+        ));
     }
     let mut cache = SourceCache::new(data, options.memory_budget);
     let mut grads = M34::zeros();
@@ -370,10 +374,13 @@ pub fn train(
                 }
                 let batch_loss = model.loss_gradient(&x[..b * super::INPUTS], &t[..b], &loss_fn, &mut grads);
                 if !batch_loss.is_finite() {
-                    return Err(Error::invalid(format!(
-                        "the training loss became {batch_loss} at epoch {epoch}, step {}: lower --learning-rate",
-                        progress.steps
-                    )));
+                    return Err(Error::setting(
+                        "learning rate",
+                        format!(
+                            "the training loss became {batch_loss} at epoch {epoch}, step {}: lower it",
+                            progress.steps
+                        ),
+                    ));
                 }
                 let at = (epoch - 1) as f64 + done as f64 / train_samples as f64;
                 adam.learning_rate = options.schedule.rate(options.learning_rate, at);
