@@ -11,10 +11,12 @@ use common::{assert_fails_cleanly, run_ok, run_tool};
 use printvol::filters::pyramid::{Kernel, PyramidSettings, PyramidSidecar, PyramidSummary};
 use printvol::io::json::write_json;
 use printvol::io::npy::write_array;
-use printvol::materials::Materials;
-use printvol::transport::{RenderReport, RenderSettings, RenderSidecar};
-use printvol::metrics::color::{delta_e2000_linear_rgb, linear_to_srgb};
 use printvol::io::png::{Rgb8, write_png};
+use printvol::materials::Materials;
+use printvol::metrics::color::{delta_e2000_linear_rgb, linear_to_srgb};
+use printvol::metrics::report::MetricsRecord;
+use printvol::metrics::stats::GroupMetrics;
+use printvol::transport::{RenderReport, RenderSettings, RenderSidecar};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 
@@ -93,7 +95,13 @@ fn write_pyramid_sidecar(dir: &Path, seconds: f64) {
         output: dir.join("pyramid-gauss.npy"),
         output_shape: [3, 9, 10, 40, 4, 2],
         axes: PyramidSidecar::AXES.map(String::from).to_vec(),
-        pyramid: PyramidSummary { settings, levels: 9, level_sizes_voxels: vec![], labels_modelled: vec![], fields_filtered: 0 },
+        pyramid: PyramidSummary {
+            settings,
+            levels: 9,
+            level_sizes_voxels: vec![],
+            labels_modelled: vec![],
+            fields_filtered: 0,
+        },
         seconds,
     };
     write_json(&dir.join("pyramid-gauss.json"), &sidecar).unwrap();
@@ -192,16 +200,35 @@ fn build_full(root: &Path) -> Full {
         );
         std::fs::write(rdir.join("log.jsonl"), log).unwrap();
     }
-    let mut per_level = serde_json::Map::new();
-    for l in 0..9 {
-        per_level.insert(l.to_string(), json!({"rmse": 0.1, "nrmse": 0.01 * (l + 1) as f64}));
-    }
-    let representation = json!({
-        "kind": "stencils", "rmse": 0.5, "nrmse": 0.123,
-        "per_channel": {"R": {"nrmse": 0.11}, "G": {"nrmse": 0.12}, "B": {"nrmse": 0.14}},
-        "per_level": per_level,
-    });
-    std::fs::write(cdir.join("representation.json"), representation.to_string()).unwrap();
+    // The metrics tool's record, through the one type its writer and compare share.
+    let group = |rmse: f64, nrmse: f64| GroupMetrics {
+        elements: 100,
+        rmse,
+        rmse_srgb: None,
+        nrmse: Some(nrmse),
+        psnr: None,
+        psnr_srgb: None,
+        mape: None,
+        zero_reference: 0,
+    };
+    let representation = MetricsRecord {
+        reference: "gauss_stencils.npy".into(),
+        prediction: "repnet-stencils_stencils.npy".into(),
+        kind: "stencils".into(),
+        shape: vec![N, 3, 9, 9, 3, 6, 2],
+        axes: vec![],
+        excluded_empty: None,
+        reference_max: Some(10.0),
+        psnr_range: None,
+        psnr_range_source: "the reference maximum".into(),
+        overall: group(0.5, 0.123),
+        de2000: None,
+        flip: None,
+        per_channel: [("R", 0.11), ("G", 0.12), ("B", 0.14)].map(|(c, n)| (c.to_string(), group(0.1, n))).into(),
+        per_level: (0..9).map(|l| (l.to_string(), group(0.1, 0.01 * (l + 1) as f64))).collect(),
+        per_coefficient: Default::default(),
+    };
+    write_json(&cdir.join("representation.json"), &representation).unwrap();
     Full { dir, syn, a, b, b_tuned, c }
 }
 

@@ -48,13 +48,17 @@ fn main() -> std::process::ExitCode {
     run_tool_naming(FLAGS, || {
         let options = Options { range: args.range, exclude_empty: args.exclude_empty };
         let report = compare_files(&args.reference, &args.prediction, &options)?;
-        let json = report.to_json();
+        let record = report.to_record();
         match &args.json {
             Some(path) => {
-                write_json(path, &json)?;
+                write_json(path, &record)?;
                 print!("{}", report.to_markdown());
             }
-            None => print!("{}\n```json\n{json:#}\n```\n", report.to_markdown()),
+            None => {
+                let json =
+                    serde_json::to_string_pretty(&record).map_err(|e| printvol::Error::invalid(e.to_string()))?;
+                print!("{}\n```json\n{json}\n```\n", report.to_markdown())
+            }
         }
         Ok(())
     })

@@ -1,6 +1,7 @@
 //! `to-vdb`: appearance, positions or any grid from `.npy` into an OpenVDB file.
 
 use clap::{ArgGroup, Parser};
+use printvol::filters::pyramid::LEVELS;
 use printvol::io::npy::{Array, read_array};
 use printvol::log::{Log, run_tool};
 use printvol::surface::Positions;
@@ -95,7 +96,6 @@ enum Layout {
     Pyramid { shape: [usize; 3] },
 }
 
-const PYRAMID_LEVELS: usize = 9;
 
 fn main() -> ExitCode {
     let args = Args::parse();
@@ -143,7 +143,7 @@ fn main() -> ExitCode {
                 Source::Level { channel, level, coefficient } => {
                     let Layout::Pyramid { shape } = layout else { unreachable!() };
                     let n = shape.iter().product::<usize>();
-                    let base = (channel * PYRAMID_LEVELS + level) * n;
+                    let base = (channel * LEVELS + level) * n;
                     let at = |i: usize| values.data[(base + i) * 2 + coefficient];
                     put(&mut writer, dense_grid(shape, background, at), spec, transform)?
                 }
@@ -212,7 +212,7 @@ fn layout(args: &Args, values: &Array<f32>, fit: Option<(&Path, [usize; 3])>) ->
     match *shape {
         [z, y, x] => check_fit([z, y, x]).map(|()| Layout::Dense { shape: [z, y, x], components: 1 }),
         [z, y, x, 3] => check_fit([z, y, x]).map(|()| Layout::Dense { shape: [z, y, x], components: 3 }),
-        [3, PYRAMID_LEVELS, z, y, x, 2] => check_fit([z, y, x]).map(|()| Layout::Pyramid { shape: [z, y, x] }),
+        [3, LEVELS, z, y, x, 2] => check_fit([z, y, x]).map(|()| Layout::Pyramid { shape: [z, y, x] }),
         [_] | [_, _] => Err(Error::format(vpath, format!("values of shape {shape:?} need --positions (N, 3) int32"))),
         _ => Err(Error::format(
             vpath,
@@ -235,7 +235,7 @@ fn check_options(args: &Args, layout: &Layout) -> Result<()> {
         if components.is_some() {
             return Err(Error::invalid("--levels applies to pyramids (3, 9, z, y, x, 2) only"));
         }
-        if let Some(l) = levels.iter().find(|&&l| l >= PYRAMID_LEVELS) {
+        if let Some(l) = levels.iter().find(|&&l| l >= LEVELS) {
             return Err(Error::invalid(format!("--levels: level {l} does not exist (0–8)")));
         }
         if levels.iter().enumerate().any(|(i, l)| levels[..i].contains(l)) {
@@ -272,7 +272,7 @@ fn grid_specs(args: &Args, layout: &Layout) -> Vec<Spec> {
         }
         Layout::Sparse { .. } | Layout::Dense { .. } => vec![Spec { name: name.clone(), source: Source::Component(0) }],
         Layout::Pyramid { .. } => {
-            let levels = args.levels.clone().unwrap_or_else(|| (0..PYRAMID_LEVELS).collect());
+            let levels = args.levels.clone().unwrap_or_else(|| (0..LEVELS).collect());
             let mut specs = Vec::new();
             for channel in 0..3 {
                 for &level in &levels {

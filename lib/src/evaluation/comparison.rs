@@ -8,9 +8,9 @@ use super::runs::{ConfigRun, VolumeDir, read_volume_dir};
 use super::speed::{EqualError, EqualErrorStatus, McNoise, equal_error, true_error};
 use super::{Config, thesis};
 use crate::Result;
+use crate::metrics::stats::GroupMetrics;
 use crate::metrics::{Options, compare_files};
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
 use std::collections::BTreeMap;
 use std::fmt::Write;
 use std::path::Path;
@@ -174,12 +174,12 @@ pub fn compare_volume(dir: &Path, name: &str) -> Result<Comparison> {
             thesis_rmse: None,
         },
     };
-    let table_5_9 = v.representation.as_ref().map(|(path, json)| Representation {
+    let table_5_9 = v.representation.as_ref().map(|(path, record)| Representation {
         source: path.display().to_string(),
-        nrmse: json.get("nrmse").and_then(Value::as_f64),
-        rmse: json.get("rmse").and_then(Value::as_f64),
-        per_channel: nrmse_breakdown(json, "per_channel"),
-        per_level: nrmse_breakdown(json, "per_level"),
+        nrmse: record.overall.nrmse,
+        rmse: Some(record.overall.rmse).filter(|r| r.is_finite()),
+        per_channel: nrmse_breakdown(&record.per_channel),
+        per_level: nrmse_breakdown(&record.per_level),
         thesis_nrmse: thesis_volume.map(|t| t.representation_nrmse),
         thesis_epochs: thesis_volume.map(|t| t.representation_epochs),
     });
@@ -253,11 +253,8 @@ fn speed_row(
 }
 
 /// `{name: nrmse}` of a breakdown of the metrics tool's JSON.
-fn nrmse_breakdown(json: &Value, key: &str) -> BTreeMap<String, f64> {
-    json.get(key)
-        .and_then(Value::as_object)
-        .map(|m| m.iter().filter_map(|(k, g)| Some((k.clone(), g.get("nrmse")?.as_f64()?))).collect())
-        .unwrap_or_default()
+fn nrmse_breakdown(groups: &BTreeMap<String, GroupMetrics>) -> BTreeMap<String, f64> {
+    groups.iter().filter_map(|(k, g)| Some((k.clone(), g.nrmse?))).collect()
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -7,6 +7,8 @@ use super::stage_log::{ConfigLog, StageRecord};
 use crate::filters::pyramid::PyramidSidecar;
 use crate::io::json::read_json;
 use crate::io::npy::{read_array, read_array_shaped};
+use crate::metrics::report::MetricsRecord;
+use crate::surface::Positions;
 use crate::transport::RenderSidecar;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -76,7 +78,7 @@ pub struct VolumeDir {
     pub d_stderr: Option<Vec<f32>>,
     pub d_samples: Option<Vec<f64>>,
     /// `config-c/representation.json`, where it exists.
-    pub representation: Option<(PathBuf, Value)>,
+    pub representation: Option<(PathBuf, MetricsRecord)>,
     /// What was missing or odd, for the report.
     pub notes: Vec<String>,
 }
@@ -146,7 +148,7 @@ pub fn read_volume_dir(dir: &Path) -> Result<VolumeDir> {
 
     let representation_path = dir.join(Config::C.dir_name()).join("representation.json");
     let representation = if representation_path.is_file() {
-        Some((representation_path.clone(), read_json::<Value>(&representation_path)?))
+        Some((representation_path.clone(), read_json::<MetricsRecord>(&representation_path)?))
     } else {
         if present.contains(&Config::C) {
             notes.push(format!(
@@ -162,7 +164,7 @@ pub fn read_volume_dir(dir: &Path) -> Result<VolumeDir> {
 
 /// Every present config's appearance is (N, 3) with the same N, and its positions are identical.
 fn check_rows(dir: &Path, present: &[Config]) -> Result<usize> {
-    let mut first: Option<(PathBuf, Vec<usize>, Vec<i32>)> = None;
+    let mut first: Option<(PathBuf, Vec<[i32; 3]>)> = None;
     let mut rows = 0;
     for &c in present {
         let cdir = dir.join(c.dir_name());
@@ -174,10 +176,10 @@ fn check_rows(dir: &Path, present: &[Config]) -> Result<usize> {
                  rows cannot be checked to be the same voxels in every config",
             ));
         }
-        let positions = read_array_shaped::<i32>(&positions_path, &[None, Some(3)])?;
+        let positions = Positions::read(&positions_path, None)?.rows;
         let appearance_path = cdir.join("appearance.npy");
         let appearance = read_array::<f32>(&appearance_path)?;
-        let n = positions.shape[0];
+        let n = positions.len();
         if appearance.shape != [n, 3] {
             return Err(Error::format(
                 &appearance_path,
@@ -187,28 +189,28 @@ fn check_rows(dir: &Path, present: &[Config]) -> Result<usize> {
         match &first {
             None => {
                 rows = n;
-                first = Some((positions_path, positions.shape, positions.data));
+                first = Some((positions_path, positions));
             }
-            Some((first_path, shape, data)) => {
-                if positions.shape != *shape {
+            Some((first_path, first_rows)) => {
+                if n != first_rows.len() {
                     return Err(Error::format(
                         &positions_path,
                         format!(
                             "{} surface voxels, but {} has {}: the configs were run on different surfaces; rerun them",
                             n,
                             first_path.display(),
-                            shape[0]
+                            first_rows.len()
                         ),
                     ));
                 }
-                if let Some(i) = (0..n).find(|&i| positions.data[3 * i..3 * i + 3] != data[3 * i..3 * i + 3]) {
+                if let Some(i) = (0..n).find(|&i| positions[i] != first_rows[i]) {
                     return Err(Error::format(
                         &positions_path,
                         format!(
                             "row {i} is voxel {:?} (z, y, x) but {:?} in {}: the configs' rows are not the same \
                              voxels in the same order; rerun them",
-                            &positions.data[3 * i..3 * i + 3],
-                            &data[3 * i..3 * i + 3],
+                            positions[i],
+                            first_rows[i],
                             first_path.display()
                         ),
                     ));

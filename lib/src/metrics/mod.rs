@@ -19,7 +19,7 @@ pub mod color;
 pub mod flip;
 pub mod input;
 pub mod layout;
-mod report;
+pub mod report;
 pub mod stats;
 
 use crate::{Error, Result};

@@ -1,37 +1,63 @@
-//! The report of a comparison as JSON (keys: the metric names in lower case) and as a markdown
-//! table. Metrics that do not apply are absent; an infinite PSNR (identical data) is JSON `null`.
+//! The report of a comparison as JSON ([`MetricsRecord`]; keys: the metric names in lower case) and
+//! as a markdown table. Metrics that do not apply are absent; an infinite PSNR (identical data) is
+//! JSON `null`.
 
 use super::stats::GroupMetrics;
 use super::{ColourDifference, RangeSource, Report};
-use serde_json::{Map, Value, json};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 
-/// JSON number, or `null` for a non-finite value (JSON has no infinity).
-fn number(x: f64) -> Value {
-    if x.is_finite() { json!(x) } else { Value::Null }
+/// A colour difference's mean and largest value over the compared pixels or voxels.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DifferenceRecord {
+    pub mean: f64,
+    pub max: f64,
+    /// FLIP only: the observer's pixels per degree.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pixels_per_degree: Option<f64>,
 }
 
-fn group_json(g: &GroupMetrics) -> Map<String, Value> {
-    let mut m = Map::new();
-    m.insert("elements".into(), json!(g.elements));
-    m.insert("rmse".into(), number(g.rmse));
-    let optional = [
-        ("rmse_srgb", g.rmse_srgb),
-        ("nrmse", g.nrmse),
-        ("psnr", g.psnr),
-        ("psnr_srgb", g.psnr_srgb),
-        ("mape", g.mape),
-    ];
-    for (key, value) in optional {
-        if let Some(v) = value {
-            m.insert(key.into(), number(v));
-        }
-    }
-    m.insert("mape_zero_reference".into(), json!(g.zero_reference));
-    m
+/// Sites and elements that `exclude_empty` dropped.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ExcludedRecord {
+    pub sites: u64,
+    pub elements: u64,
 }
 
-fn difference_json(d: &ColourDifference) -> Value {
-    json!({"mean": d.mean, "max": d.max})
+/// The JSON of one comparison (`metrics --json`; Config C's `representation.json`): what was
+/// compared, the overall metrics at the top level, and the breakdowns by channel, level and
+/// coefficient. Metrics that do not apply are absent.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MetricsRecord {
+    pub reference: String,
+    pub prediction: String,
+    pub kind: String,
+    pub shape: Vec<usize>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub axes: Vec<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub excluded_empty: Option<ExcludedRecord>,
+    /// `null` where the reference holds no finite maximum.
+    pub reference_max: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub psnr_range: Option<f64>,
+    pub psnr_range_source: String,
+    #[serde(flatten)]
+    pub overall: GroupMetrics,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub de2000: Option<DifferenceRecord>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flip: Option<DifferenceRecord>,
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub per_channel: BTreeMap<String, GroupMetrics>,
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub per_level: BTreeMap<String, GroupMetrics>,
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub per_coefficient: BTreeMap<String, GroupMetrics>,
+}
+
+fn difference(d: &ColourDifference, pixels_per_degree: Option<f64>) -> DifferenceRecord {
+    DifferenceRecord { mean: d.mean, max: d.max, pixels_per_degree }
 }
 
 impl Report {
@@ -44,45 +70,25 @@ impl Report {
         }
     }
 
-    pub fn to_json(&self) -> Value {
-        let mut m = Map::new();
-        m.insert("reference".into(), json!(self.reference));
-        m.insert("prediction".into(), json!(self.prediction));
-        m.insert("kind".into(), json!(self.kind.name()));
-        m.insert("shape".into(), json!(self.shape));
-        if !self.axes.is_empty() {
-            m.insert("axes".into(), json!(self.axes));
+    pub fn to_record(&self) -> MetricsRecord {
+        let breakdown = |groups: &[(String, GroupMetrics)]| groups.iter().cloned().collect::<BTreeMap<_, _>>();
+        MetricsRecord {
+            reference: self.reference.clone(),
+            prediction: self.prediction.clone(),
+            kind: self.kind.name().to_string(),
+            shape: self.shape.clone(),
+            axes: self.axes.iter().map(|a| a.to_string()).collect(),
+            excluded_empty: self.excluded.map(|(sites, elements)| ExcludedRecord { sites, elements }),
+            reference_max: Some(self.scale.reference_max),
+            psnr_range: self.scale.psnr_range,
+            psnr_range_source: self.range_description().to_string(),
+            overall: self.overall,
+            de2000: self.de2000.as_ref().map(|d| difference(d, None)),
+            flip: self.flip.as_ref().map(|f| difference(f, Some(super::flip::PIXELS_PER_DEGREE as f64))),
+            per_channel: breakdown(&self.per_channel),
+            per_level: breakdown(&self.per_level),
+            per_coefficient: breakdown(&self.per_coefficient),
         }
-        if let Some((sites, elements)) = self.excluded {
-            m.insert("excluded_empty".into(), json!({"sites": sites, "elements": elements}));
-        }
-        m.insert("reference_max".into(), number(self.scale.reference_max));
-        if let Some(range) = self.scale.psnr_range {
-            m.insert("psnr_range".into(), number(range));
-        }
-        m.insert("psnr_range_source".into(), json!(self.range_description()));
-        m.extend(group_json(&self.overall));
-        if let Some(d) = &self.de2000 {
-            m.insert("de2000".into(), difference_json(d));
-        }
-        if let Some(f) = &self.flip {
-            let mut v = difference_json(f);
-            v["pixels_per_degree"] = json!(super::flip::PIXELS_PER_DEGREE);
-            m.insert("flip".into(), v);
-        }
-        let breakdowns = [
-            ("per_channel", &self.per_channel),
-            ("per_level", &self.per_level),
-            ("per_coefficient", &self.per_coefficient),
-        ];
-        for (key, groups) in breakdowns {
-            if !groups.is_empty() {
-                let inner: Map<String, Value> =
-                    groups.iter().map(|(name, g)| (name.clone(), Value::Object(group_json(g)))).collect();
-                m.insert(key.into(), Value::Object(inner));
-            }
-        }
-        Value::Object(m)
     }
 
     pub fn to_markdown(&self) -> String {
@@ -169,5 +175,45 @@ mod tests {
         assert_eq!(super::sig(33.8), "33.8000");
         assert_eq!(super::sig(1.5e-7), "1.50000e-7");
         assert_eq!(super::sig(f64::INFINITY), "∞");
+    }
+}
+
+#[cfg(test)]
+mod record_tests {
+    use super::*;
+
+    #[test]
+    fn the_record_reads_back_as_written_with_an_infinite_psnr_as_null() {
+        let group = GroupMetrics {
+            elements: 6,
+            rmse: 0.0,
+            rmse_srgb: Some(0.0),
+            nrmse: Some(0.0),
+            psnr: Some(f64::INFINITY),
+            psnr_srgb: None,
+            mape: None,
+            zero_reference: 6,
+        };
+        let record = MetricsRecord {
+            reference: "a.npy".into(),
+            prediction: "b.npy".into(),
+            kind: "appearance".into(),
+            shape: vec![2, 3],
+            axes: vec![],
+            excluded_empty: Some(ExcludedRecord { sites: 1, elements: 3 }),
+            reference_max: Some(0.5),
+            psnr_range: Some(1.0),
+            psnr_range_source: "1 (colour data)".into(),
+            overall: group,
+            de2000: Some(DifferenceRecord { mean: 0.0, max: 0.0, pixels_per_degree: None }),
+            flip: None,
+            per_channel: [("R".to_string(), group)].into(),
+            per_level: BTreeMap::new(),
+            per_coefficient: BTreeMap::new(),
+        };
+        let text = serde_json::to_string(&record).unwrap();
+        assert!(text.contains("\"psnr\":null") && !text.contains("psnr_srgb") && !text.contains("per_level"), "{text}");
+        assert!(text.contains("\"mape_zero_reference\":6"), "{text}");
+        assert_eq!(serde_json::from_str::<MetricsRecord>(&text).unwrap(), record);
     }
 }

@@ -1,6 +1,8 @@
 //! The signal metrics of thesis §1.1 over a group of elements: RMSE (Eq. 1.6), the normalised
 //! RMSE of Table 5.9, PSNR (Eq. 1.8, with a stated data range) and MAPE (Eq. 1.9).
 
+use serde::{Deserialize, Serialize};
+
 /// Sums over one group of elements, in f64 whatever the input precision.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Accumulator {
@@ -66,19 +68,39 @@ pub struct Scale {
     pub psnr_range: Option<f64>,
 }
 
-/// The metrics of one group. Options are `None` where the metric does not apply.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The metrics of one group. Options are `None` where the metric does not apply; in JSON they are
+/// then absent, and a non-finite value (an infinite PSNR of identical data) is `null`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct GroupMetrics {
     pub elements: u64,
+    #[serde(deserialize_with = "number_or_nan")]
     pub rmse: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "number_or_infinity")]
     pub rmse_srgb: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "number_or_infinity")]
     pub nrmse: Option<f64>,
     /// Infinite when the group is identical.
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "number_or_infinity")]
     pub psnr: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "number_or_infinity")]
     pub psnr_srgb: Option<f64>,
     /// In percent, as Eq. 1.9; `None` when every reference value of the group is zero.
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "number_or_infinity")]
     pub mape: Option<f64>,
+    /// Reference values that are zero (MAPE leaves them out).
+    #[serde(rename = "mape_zero_reference")]
     pub zero_reference: u64,
+}
+
+/// A metric that JSON holds as `null` when it was not finite: read back as NaN.
+fn number_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// An optional metric present as `null`: it was infinite (JSON has no infinity; only PSNR and
+/// ratios of a zero error can be).
+fn number_or_infinity<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
+    Ok(Some(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY)))
 }
 
 #[cfg(test)]

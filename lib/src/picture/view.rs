@@ -136,7 +136,7 @@ pub(crate) fn check_pixel_mm(pixel_mm: Option<f64>, voxel_mm: (f64, f64)) -> Res
     match pixel_mm {
         None => Ok(default_pixel_mm(voxel_mm)),
         Some(p) if p.is_finite() && p > 0.0 => Ok(p),
-        Some(p) => Err(Error::invalid(format!("--pixel-mm must be positive, got {p}"))),
+        Some(p) => Err(Error::setting("pixel size", format!("must be a positive number of mm, got {p}"))),
     }
 }
 
