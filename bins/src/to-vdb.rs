@@ -4,7 +4,7 @@ use clap::{ArgGroup, Parser};
 use printvol::filters::pyramid::LEVELS;
 use printvol::io::npy::{Array, read_array};
 use printvol::log::{Log, run_tool};
-use printvol::surface::Positions;
+use printvol::vdb::layout::{GridSpec, Layout, Source, grid_specs};
 use printvol::vdb::{Compression, Grid, GridBuilder, Transform, VdbValue, VdbWriter};
 use printvol::volume::Volume;
 use printvol::{Error, Result};
@@ -89,14 +89,6 @@ fn parse_xyz(s: &str) -> std::result::Result<[f64; 3], String> {
     Ok([v[0], v[1], v[2]])
 }
 
-/// What the values array holds.
-enum Layout {
-    Sparse { positions: Vec<[i32; 3]>, components: usize },
-    Dense { shape: [usize; 3], components: usize },
-    Pyramid { shape: [usize; 3] },
-}
-
-
 fn main() -> ExitCode {
     let args = Args::parse();
     run_tool(|| {
@@ -121,15 +113,15 @@ fn main() -> ExitCode {
                 ),
             ));
         }
-        let layout = layout(&args, &values, fit)?;
-        let background = args.background.unwrap_or(if matches!(layout, Layout::Sparse { .. }) { -1.0 } else { 0.0 });
+        let layout = Layout::classify(&args.values, &values.shape, args.positions.as_deref(), fit)?;
+        let background = args.background.unwrap_or(layout.default_background());
         if !background.is_finite() {
             return Err(Error::invalid(format!("--background {background} must be finite")));
         }
         check_options(&args, &layout)?;
 
         let started = std::time::Instant::now();
-        let specs = grid_specs(&args, &layout);
+        let specs = grid_specs(&args.grid_name, &layout, args.per_channel, args.levels.as_deref());
         let mut writer = VdbWriter::create(&args.output, specs.len(), args.compression)?;
         let bar = log.progress(specs.len() as u64, "grids");
         let mut written = Vec::new();
@@ -177,57 +169,8 @@ fn unravel(mut i: usize, shape: &[usize]) -> Vec<usize> {
     index
 }
 
-/// Classifies the values by rank and checks them against the positions and the --like volume.
-fn layout(args: &Args, values: &Array<f32>, fit: Option<(&Path, [usize; 3])>) -> Result<Layout> {
-    let vpath = &args.values;
-    let shape = values.shape.as_slice();
-    let check_fit = |zyx: [usize; 3]| match fit {
-        Some((like, want)) if want != zyx => Err(Error::format(
-            vpath,
-            format!("grid shape (z, y, x) {zyx:?} differs from that of {} {want:?}", like.display()),
-        )),
-        _ => Ok(()),
-    };
-    if let Some(ppath) = &args.positions {
-        let components = match shape {
-            [_] => 1,
-            [_, 3] => 3,
-            _ => {
-                return Err(Error::format(
-                    vpath,
-                    format!("with --positions, values must be (N,) or (N, 3) float32; found shape {shape:?}"),
-                ));
-            }
-        };
-        let p = Positions::read(ppath, fit.map(|(_, dims)| dims))?;
-        if p.len() != shape[0] {
-            return Err(Error::format(
-                vpath,
-                format!("{} rows of values but {} positions in {}", shape[0], p.len(), ppath.display()),
-            ));
-        }
-        let positions = p.rows.iter().map(|zyx| [zyx[2], zyx[1], zyx[0]]).collect();
-        return Ok(Layout::Sparse { positions, components });
-    }
-    match *shape {
-        [z, y, x] => check_fit([z, y, x]).map(|()| Layout::Dense { shape: [z, y, x], components: 1 }),
-        [z, y, x, 3] => check_fit([z, y, x]).map(|()| Layout::Dense { shape: [z, y, x], components: 3 }),
-        [3, LEVELS, z, y, x, 2] => check_fit([z, y, x]).map(|()| Layout::Pyramid { shape: [z, y, x] }),
-        [_] | [_, _] => Err(Error::format(vpath, format!("values of shape {shape:?} need --positions (N, 3) int32"))),
-        _ => Err(Error::format(
-            vpath,
-            format!(
-                "unsupported shape {shape:?}: expected (N,) or (N, 3) with --positions, (z, y, x), (z, y, x, 3) or (3, 9, z, y, x, 2)"
-            ),
-        )),
-    }
-}
-
 fn check_options(args: &Args, layout: &Layout) -> Result<()> {
-    let components = match layout {
-        Layout::Sparse { components, .. } | Layout::Dense { components, .. } => Some(*components),
-        Layout::Pyramid { .. } => None,
-    };
+    let components = layout.components();
     if args.per_channel && components != Some(3) {
         return Err(Error::invalid("--per-channel needs 3-component values ((N, 3) or (z, y, x, 3))"));
     }
@@ -245,54 +188,10 @@ fn check_options(args: &Args, layout: &Layout) -> Result<()> {
     Ok(())
 }
 
-enum Source {
-    Vec3,
-    /// One component of the values (0 for scalar values).
-    Component(usize),
-    Level {
-        channel: usize,
-        level: usize,
-        coefficient: usize,
-    },
-}
-
-struct Spec {
-    name: String,
-    source: Source,
-}
-
-fn grid_specs(args: &Args, layout: &Layout) -> Vec<Spec> {
-    let name = &args.grid_name;
-    match layout {
-        Layout::Sparse { components: 3, .. } | Layout::Dense { components: 3, .. } if args.per_channel => {
-            (0..3).map(|c| Spec { name: format!("{name}_c{c}"), source: Source::Component(c) }).collect()
-        }
-        Layout::Sparse { components: 3, .. } | Layout::Dense { components: 3, .. } => {
-            vec![Spec { name: name.clone(), source: Source::Vec3 }]
-        }
-        Layout::Sparse { .. } | Layout::Dense { .. } => vec![Spec { name: name.clone(), source: Source::Component(0) }],
-        Layout::Pyramid { .. } => {
-            let levels = args.levels.clone().unwrap_or_else(|| (0..LEVELS).collect());
-            let mut specs = Vec::new();
-            for channel in 0..3 {
-                for &level in &levels {
-                    for (coefficient, what) in ["sigma_s", "sigma_a"].iter().enumerate() {
-                        specs.push(Spec {
-                            name: format!("{name}_c{channel}_l{level}_{what}"),
-                            source: Source::Level { channel, level, coefficient },
-                        });
-                    }
-                }
-            }
-            specs
-        }
-    }
-}
-
 fn put<T: VdbValue>(
     writer: &mut VdbWriter,
     builder: GridBuilder<T>,
-    spec: &Spec,
+    spec: &GridSpec,
     transform: Transform,
 ) -> Result<(&'static str, u64)> {
     let grid: Grid<T> = builder.build(spec.name.clone(), transform);

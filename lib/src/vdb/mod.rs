@@ -12,6 +12,7 @@
 //! `ScaleTranslateMap` transform (the map vdb-rs 0.6 and every OpenVDB read). Compression is zlib
 //! ("zip", the default) or none; OpenVDB's own default, Blosc, is not written.
 
+pub mod layout;
 pub mod reader;
 pub mod writer;
 
