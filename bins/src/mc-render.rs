@@ -1,15 +1,15 @@
 //! mc-render: Monte Carlo ground truth of the surface appearance (Config D).
 
 use clap::Parser;
-use printvol::io::npy::{read_array_shaped, write_array};
+use printvol::io::npy::read_array_shaped;
 use printvol::log::{Log, run_tool};
 use printvol::materials::Materials;
 use printvol::surface::{FaceSet, Positions, exposed_by_flood};
-use printvol::transport::{RenderSettings, RenderSidecar, render};
+use printvol::transport::{RenderSettings, RenderSidecar, render, write_appearance};
 use printvol::volume::Volume;
 use printvol::{Error, Result};
 use serde_json::json;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// For each surface voxel and colour channel: the diffuse body reflectance of its exposed faces
 /// under uniform white light through a smooth n = 1.5 surface, divided by the light that entered
@@ -57,12 +57,6 @@ struct Args {
     output: PathBuf,
 }
 
-/// `OUT.npy` → `OUT.<suffix>.npy`.
-fn sibling(output: &Path, suffix: &str) -> PathBuf {
-    let stem = output.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    output.with_file_name(format!("{stem}.{suffix}"))
-}
-
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
     run_tool(|| {
@@ -98,7 +92,7 @@ fn main() -> std::process::ExitCode {
             bar.set_message(format!("mean stderr {err:.4}"));
         })?;
         bar.finish_and_clear();
-        write_outputs(&args, &appearance, &settings, positions.len())?;
+        write_outputs(&args, &appearance, &settings)?;
         let r = &appearance.report;
         let collisions = r.real_collisions + r.null_collisions;
         log.event("done", json!({
@@ -111,15 +105,7 @@ fn main() -> std::process::ExitCode {
     })
 }
 
-fn write_outputs(args: &Args, a: &printvol::transport::Appearance, settings: &RenderSettings, n: usize) -> Result<()> {
-    let flat = |rows: &[[f32; 3]]| rows.iter().flatten().copied().collect::<Vec<f32>>();
-    let stderr_path = sibling(&args.output, "stderr.npy");
-    let samples_path = sibling(&args.output, "samples.npy");
-    let json_path = args.output.with_extension("json");
-    let samples: Vec<i32> = a.samples.iter().flatten().map(|&s| s as i32).collect();
-    // Written side files first, the main output last, so that its presence means all are there.
-    write_array(&stderr_path, &[n, 3], &flat(&a.stderr))?;
-    write_array(&samples_path, &[n, 3], &samples)?;
+fn write_outputs(args: &Args, a: &printvol::transport::Appearance, settings: &RenderSettings) -> Result<()> {
     let sidecar = RenderSidecar {
         tool: "mc-render".into(),
         volume: args.volume.clone(),
@@ -130,6 +116,5 @@ fn write_outputs(args: &Args, a: &printvol::transport::Appearance, settings: &Re
         report: a.report.clone(),
         quantity: RenderSidecar::QUANTITY.into(),
     };
-    printvol::io::json::write_json(&json_path, &sidecar)?;
-    write_array(&args.output, &[n, 3], &flat(&a.mean))
+    write_appearance(&args.output, a, &sidecar)
 }

@@ -7,11 +7,14 @@
 //! - [`optics`]: Fresnel, refraction, phase-function sampling;
 //! - [`medium`]: per-channel properties and the majorant super-voxel grid;
 //! - [`walk`]: one path (delta tracking in pure super-voxels, exact voxel walk at interfaces);
-//! - [`render`]: the appearance estimator over many voxels, with errors and stopping rules.
+//! - [`render`]: the appearance estimator over many voxels, with errors and stopping rules;
+//! - [`output`]: mc-render's files (the appearance, its standard error and samples, the sidecar).
 
 pub mod medium;
 pub mod optics;
+pub mod output;
 pub mod render;
 pub mod walk;
 
+pub use output::write_appearance;
 pub use render::{Appearance, RenderReport, RenderSettings, RenderSidecar, render};
