@@ -4,6 +4,7 @@
 //!
 //! - [`error`]: one error type whose messages name the file and the fault;
 //! - [`io`]: `.npy` arrays, `*_discrete_volume.gz` volumes and JSON sidecars, all written atomically;
+//! - [`limits`]: the one documented limit on what a reader allocates for a size taken from a file;
 //! - [`materials`]: printer materials and their (σs, σa) per colour channel;
 //! - [`volume`]: the labelled voxel volume with its anisotropic voxel size;
 //! - [`generate`]: the deterministic test volumes (`edge`, `checker`, `stripes`, `colorchecker`, `sphere5mm9`);
@@ -26,6 +27,7 @@ pub mod evaluation;
 pub mod filters;
 pub mod generate;
 pub mod io;
+pub mod limits;
 pub mod log;
 pub mod materials;
 pub mod metrics;

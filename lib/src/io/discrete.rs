@@ -22,20 +22,56 @@ pub struct DiscreteHeader {
     pub bbox_max_xyz: [f64; 3],
 }
 
+/// Most bytes past the promised payload that are counted for the message before giving up.
+const EXTRA_BYTES_COUNTED: u64 = 1 << 20;
+
 /// Reads the header and the labels (z slowest, x fastest) of a discrete volume.
+///
+/// The gzip stream is inflated as a stream: the header first, whose label count (checked
+/// arithmetic) is held to [`crate::limits::check_allocation`]; then exactly that many bytes; then
+/// the stream must end. A stream that inflates to more than the header promises (a gzip bomb)
+/// fails after at most [`EXTRA_BYTES_COUNTED`] more bytes, without holding them.
 pub fn read_discrete_volume(path: &Path) -> Result<(DiscreteHeader, Vec<u8>)> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let mut bytes = Vec::new();
-    MultiGzDecoder::new(BufReader::with_capacity(1 << 20, file)).read_to_end(&mut bytes).map_err(|e| {
-        match e.kind() {
-            std::io::ErrorKind::UnexpectedEof => Error::format(path, "truncated gzip stream"),
-            _ => Error::format(path, format!("not a valid gzip stream: {e}")),
-        }
-    })?;
-    decode(&bytes).map_err(|message| Error::format(path, message))
+    let mut gz = MultiGzDecoder::new(BufReader::with_capacity(1 << 20, file));
+    let gz_error = |e: std::io::Error| match e.kind() {
+        std::io::ErrorKind::UnexpectedEof => Error::format(path, "truncated gzip stream"),
+        _ => Error::format(path, format!("not a valid gzip stream: {e}")),
+    };
+    let mut head = Vec::with_capacity(HEADER_BYTES);
+    (&mut gz).take(HEADER_BYTES as u64).read_to_end(&mut head).map_err(gz_error)?;
+    let (header, count) = decode_header(&head).map_err(|message| Error::format(path, message))?;
+    crate::limits::check_allocation(
+        &format!(
+            "resolution (x, y, z) = {:?} needs {count} labels",
+            [header.shape[2], header.shape[1], header.shape[0]]
+        ),
+        path,
+        count as u128,
+    )?;
+    let mut labels = Vec::with_capacity(count);
+    (&mut gz).take(count as u64).read_to_end(&mut labels).map_err(gz_error)?;
+    let mut extra = 0u64;
+    if labels.len() == count {
+        extra = std::io::copy(&mut (&mut gz).take(EXTRA_BYTES_COUNTED + 1), &mut std::io::sink()).map_err(gz_error)?;
+    }
+    if labels.len() != count || extra > 0 {
+        let res = [header.shape[2], header.shape[1], header.shape[0]];
+        let payload = if extra > EXTRA_BYTES_COUNTED {
+            format!("more than {} bytes", count as u64 + EXTRA_BYTES_COUNTED)
+        } else {
+            format!("{} bytes", labels.len() as u64 + extra)
+        };
+        return Err(Error::format(
+            path,
+            format!("header says {} × {} × {} = {count} labels but the payload has {payload}", res[0], res[1], res[2]),
+        ));
+    }
+    Ok((header, labels))
 }
 
-fn decode(bytes: &[u8]) -> std::result::Result<(DiscreteHeader, Vec<u8>), String> {
+/// The header of the decompressed bytes and the number of labels it promises.
+fn decode_header(bytes: &[u8]) -> std::result::Result<(DiscreteHeader, usize), String> {
     if bytes.len() < HEADER_BYTES {
         return Err(format!("truncated header: {} bytes, the header alone needs {HEADER_BYTES}", bytes.len()));
     }
@@ -55,15 +91,8 @@ fn decode(bytes: &[u8]) -> std::result::Result<(DiscreteHeader, Vec<u8>), String
     let Some(count) = res_xyz.iter().try_fold(1usize, |n, &r| n.checked_mul(r as usize)) else {
         return Err(format!("resolution (x, y, z) = {res_xyz:?} is too large"));
     };
-    let payload = bytes.len() - HEADER_BYTES;
-    if payload != count {
-        return Err(format!(
-            "header says {} × {} × {} = {count} labels but the payload has {payload} bytes",
-            res_xyz[0], res_xyz[1], res_xyz[2]
-        ));
-    }
     let shape = [res_xyz[2] as usize, res_xyz[1] as usize, res_xyz[0] as usize];
-    Ok((DiscreteHeader { shape, bbox_min_xyz: min, bbox_max_xyz: max }, bytes[HEADER_BYTES..].to_vec()))
+    Ok((DiscreteHeader { shape, bbox_min_xyz: min, bbox_max_xyz: max }, count))
 }
 
 /// The uncompressed bytes of a volume in the discrete format.

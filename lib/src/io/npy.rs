@@ -45,9 +45,59 @@ fn human_type(code: &str) -> &str {
     }
 }
 
+/// Most bytes a `.npy` header may have (numpy writes a few hundred; 4 MiB is generous).
+pub const MAX_HEADER_BYTES: u64 = 4 << 20;
+
+/// The byte offset of the data in a `.npy` file: checks the magic, the version and the header
+/// length (at most [`MAX_HEADER_BYTES`] and inside the file) before anything reads the header.
+fn data_offset(path: &Path, file: &mut std::fs::File, file_len: u64) -> Result<u64> {
+    use std::io::Read;
+    let mut prefix = [0u8; 12];
+    let n = file.read(&mut prefix).map_err(|e| Error::io(path, e))?;
+    let mut got = n;
+    while got < prefix.len() {
+        let m = file.read(&mut prefix[got..]).map_err(|e| Error::io(path, e))?;
+        if m == 0 {
+            break;
+        }
+        got += m;
+    }
+    if got < 10 || &prefix[..6] != b"\x93NUMPY" {
+        return Err(Error::format(path, "not a valid .npy file: no .npy magic number (\\x93NUMPY)"));
+    }
+    let (start, header_len) = match prefix[6] {
+        1 => (10u64, u16::from_le_bytes([prefix[8], prefix[9]]) as u64),
+        2 | 3 if got >= 12 => (12u64, u32::from_le_bytes(prefix[8..12].try_into().unwrap()) as u64),
+        v => return Err(Error::format(path, format!("not a valid .npy file: unsupported format version {v}"))),
+    };
+    if header_len > MAX_HEADER_BYTES {
+        return Err(Error::format(
+            path,
+            format!("not a valid .npy file: header length {header_len} bytes is more than {MAX_HEADER_BYTES}"),
+        ));
+    }
+    let end = start + header_len;
+    if end > file_len {
+        return Err(Error::format(
+            path,
+            format!(
+                "not a valid .npy file: header length {header_len} bytes runs past the end of the {file_len}-byte file"
+            ),
+        ));
+    }
+    file.rewind().map_err(|e| Error::io(path, e))?;
+    Ok(end)
+}
+
 /// Reads a C-order array whose dtype must be exactly `T` (byte order may differ).
+///
+/// The header is bounded before it is read; the data must be exactly what the shape says
+/// (shape × item size, computed with checked arithmetic and held to
+/// [`crate::limits::check_allocation`]), neither shorter nor longer.
 pub fn read_array<T: AutoSerialize + Deserialize>(path: &Path) -> Result<Array<T>> {
-    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    let data_start = data_offset(path, &mut file, file_len)?;
     let npy = npyz::NpyFile::new(BufReader::with_capacity(1 << 20, file))
         .map_err(|e| Error::format(path, format!("not a valid .npy file: {e}")))?;
     let want = type_code::<T>();
@@ -61,8 +111,32 @@ pub fn read_array<T: AutoSerialize + Deserialize>(path: &Path) -> Result<Array<T
     if npy.order() != Order::C && npy.shape().len() > 1 {
         return Err(Error::format(path, "array is in Fortran order; save it in C order (np.ascontiguousarray)"));
     }
-    let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
-    let expected = shape.iter().product::<usize>();
+    let item = std::mem::size_of::<T>() as u128;
+    let type_name = human_type(&want).to_string();
+    let dims = npy.shape().to_vec();
+    let Some(count) = crate::limits::checked_product(dims.iter().map(|&d| d as u128)) else {
+        return Err(Error::format(path, format!("shape {dims:?}: the element count overflows")));
+    };
+    let Some(expected_bytes) = count.checked_mul(item).filter(|&b| b <= u64::MAX as u128) else {
+        return Err(Error::format(path, format!("shape {dims:?} of {type_name}: the data size overflows")));
+    };
+    if count > usize::MAX as u128 || dims.iter().any(|&d| d > usize::MAX as u64) {
+        return Err(Error::format(path, format!("shape {dims:?} is too large to address")));
+    }
+    let actual_bytes = (file_len - data_start) as u128;
+    if actual_bytes != expected_bytes {
+        let why = if actual_bytes < expected_bytes { "truncated" } else { "extra data after the array" };
+        return Err(Error::format(
+            path,
+            format!(
+                "{why}: the header's shape {dims:?} of {type_name} needs {expected_bytes} bytes of data \
+                 ({count} elements), the file has {actual_bytes}"
+            ),
+        ));
+    }
+    crate::limits::check_allocation(&format!("array of shape {dims:?} of {type_name}"), path, expected_bytes)?;
+    let shape: Vec<usize> = dims.iter().map(|&d| d as usize).collect();
+    let expected = count as usize;
     let data = npy.into_vec::<T>().map_err(|e| match e.kind() {
         std::io::ErrorKind::UnexpectedEof => {
             Error::format(path, format!("truncated: the header promises {expected} elements of shape {shape:?}"))

@@ -31,9 +31,34 @@ pub struct TensorFile {
     blob: Vec<u8>,
 }
 
+/// Most bytes a safetensors JSON header may have (the safetensors crate's own cap).
+pub const MAX_HEADER_BYTES: u64 = 100_000_000;
+
 impl TensorFile {
+    /// Reads the file after holding its size to [`crate::limits::check_allocation`] and checking the
+    /// header length (at most [`MAX_HEADER_BYTES`], inside the file); the tensors' offsets are
+    /// checked against the data by the parser, their sizes again by [`Self::read_into`].
     pub fn open(path: &Path) -> Result<Self> {
+        let len = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
+        crate::limits::check_allocation("safetensors file", path, len as u128)?;
         let blob = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        if blob.len() < 8 {
+            return Err(Error::format(
+                path,
+                format!("not a safetensors file: {} bytes, shorter than the 8-byte header length", blob.len()),
+            ));
+        }
+        let header_len = u64::from_le_bytes(blob[..8].try_into().unwrap());
+        let file_len = blob.len() as u64;
+        if header_len > MAX_HEADER_BYTES || header_len.checked_add(8).is_none_or(|end| end > file_len) {
+            return Err(Error::format(
+                path,
+                format!(
+                    "not a safetensors file: header length {header_len} bytes does not fit in the {file_len}-byte \
+                     file (at most {MAX_HEADER_BYTES})"
+                ),
+            ));
+        }
         let file = TensorFile { path: path.to_path_buf(), blob };
         file.parse()?;
         Ok(file)
@@ -60,6 +85,13 @@ impl TensorFile {
                     t.dtype(),
                     t.shape()
                 ),
+            ));
+        }
+        let want = crate::limits::checked_product(shape.iter().map(|&d| d as u128)).and_then(|n| n.checked_mul(4));
+        if want != Some(t.data().len() as u128) || dst.len() as u128 * 4 != t.data().len() as u128 {
+            return Err(Error::format(
+                &self.path,
+                format!("tensor {name}: {} bytes of data, shape {shape:?} of F32 needs {want:?}", t.data().len()),
             ));
         }
         for (d, src) in dst.iter_mut().zip(t.data().chunks_exact(4)) {

@@ -147,7 +147,58 @@ impl Config {
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
             return bad("output_range", "must be [low, high] with low < high");
         }
-        Ok(())
+        self.check_size()
+    }
+
+    /// Most trainable parameters a configuration may have (the thesis's largest has 2.4 M).
+    pub const MAX_PARAMETERS: u128 = 1 << 28;
+
+    /// Bytes of training state per parameter: the value, its gradient and Adam's two moments (f32).
+    pub const BYTES_PER_PARAMETER: u128 = 16;
+
+    /// The parameters (checked arithmetic, for the larger of 2 and 3 input dimensions) against
+    /// [`Self::MAX_PARAMETERS`], and their training state and one batch's activations against
+    /// [`crate::limits::check_bytes`]; the error names the keys that make the network large.
+    fn check_size(&self) -> Result<()> {
+        let dims = self.input_dimensions.unwrap_or(3) as u128;
+        let (l, w, d) = (self.posenc_size as u128, self.layer_width as u128, self.layer_depth as u128);
+        let (w2, d2, out) = (self.layer_width_2 as u128, self.layer_depth_2 as u128, self.output_dimensions as u128);
+        let size = || -> Option<(u128, u128)> {
+            let e = dims.checked_mul(l.checked_mul(2)?.checked_add(1)?)?;
+            // First layer, the rest of the first block (each may also read the encoded input), the
+            // second block, the output layer; each with biases.
+            let first = e.checked_add(1)?.checked_mul(w)?;
+            let block = d.checked_sub(1)?.checked_mul(w.checked_add(e)?.checked_add(1)?.checked_mul(w)?)?;
+            let last = if d2 > 0 { w2 } else { w };
+            let second = if d2 > 0 {
+                w.checked_add(1)?
+                    .checked_mul(w2)?
+                    .checked_add(d2.checked_sub(1)?.checked_mul(w2.checked_add(1)?.checked_mul(w2)?)?)?
+            } else {
+                0
+            };
+            let output = last.checked_add(1)?.checked_mul(out)?;
+            let params = first.checked_add(block)?.checked_add(second)?.checked_add(output)?;
+            // Activations of one batch, forward and backward.
+            let widths = d.checked_mul(w.checked_add(e)?)?.checked_add(d2.checked_mul(w2)?)?.checked_add(out)?;
+            let activations = (self.batch_size as u128).checked_mul(widths)?.checked_mul(8)?;
+            Some((params, params.checked_mul(Self::BYTES_PER_PARAMETER)?.checked_add(activations)?))
+        };
+        let keys = "`layer_depth`, `layer_width` (and `layer_depth_2`, `layer_width_2`, `posenc_size`)";
+        let shape = format!(
+            "layer_depth {} × layer_width {} + layer_depth_2 {} × layer_width_2 {}",
+            self.layer_depth, self.layer_width, self.layer_depth_2, self.layer_width_2
+        );
+        let Some((params, bytes)) = size() else {
+            return Err(Error::invalid(format!("config keys {keys}: {shape}: the parameter count overflows")));
+        };
+        if params > Self::MAX_PARAMETERS {
+            return Err(Error::invalid(format!(
+                "config keys {keys}: {shape} gives about {params} parameters, more than {}",
+                Self::MAX_PARAMETERS
+            )));
+        }
+        crate::limits::check_bytes(&format!("config keys {keys}: {shape} ({params} parameters) for training"), bytes)
     }
 
     pub fn activation(&self) -> Option<Activation> {
@@ -251,5 +302,18 @@ mod tests {
         let mut c = thesis(16, 2.0, 8, 48, 16, 3, 2);
         c.learning_rate = -1.0;
         assert!(c.validate().unwrap_err().to_string().contains("learning_rate"));
+    }
+
+    #[test]
+    fn a_network_too_large_to_allocate_is_refused_at_validation() {
+        let mut c = thesis(64, 1.15, 64, 8192, 256, 2, 3);
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("layer_width") && e.contains("layer_depth") && e.contains("parameters"), "{e}");
+        c.layer_depth = 8;
+        c.layer_width = 512;
+        c.validate().unwrap();
+        // The bound is no looser than the exact count.
+        let exact = c.parameter_count(3) as u128;
+        assert!(exact <= Config::MAX_PARAMETERS);
     }
 }

@@ -73,10 +73,12 @@ pub fn read_scalar_grid(path: &Path, name: Option<&str>) -> Result<ScalarGrid> {
     let mut voxels = Vec::new();
     if is_int {
         let grid = catch(path, &what, || reader.read_grid::<i32>(&descriptor.name))?;
-        expand(grid.iter().map(|(p, v, l)| ([p.x, p.y, p.z], v as f64, l.scale())), &mut voxels);
+        let items: Vec<_> = grid.iter().map(|(p, v, l)| ([p.x, p.y, p.z], v as f64, l.scale())).collect();
+        expand(path, &descriptor.name, items, &mut voxels)?;
     } else {
         let grid = catch(path, &what, || reader.read_grid::<f32>(&descriptor.name))?;
-        expand(grid.iter().map(|(p, v, l)| ([p.x, p.y, p.z], v as f64, l.scale())), &mut voxels);
+        let items: Vec<_> = grid.iter().map(|(p, v, l)| ([p.x, p.y, p.z], v as f64, l.scale())).collect();
+        expand(path, &descriptor.name, items, &mut voxels)?;
     }
     Ok(ScalarGrid {
         name: descriptor.name.clone(),
@@ -88,18 +90,35 @@ pub fn read_scalar_grid(path: &Path, name: Option<&str>) -> Result<ScalarGrid> {
 }
 
 /// Voxels of leaves, and of active tiles (vdb-rs reports a tile once, at its origin, with its size).
-fn expand(items: impl Iterator<Item = ([f32; 3], f64, f32)>, out: &mut Vec<([i32; 3], f64)>) {
+///
+/// The voxels the tiles expand to are counted (checked arithmetic) and held to
+/// [`crate::limits::check_allocation`] before any is stored.
+fn expand(path: &Path, grid: &str, items: Vec<([f32; 3], f64, f32)>, out: &mut Vec<([i32; 3], f64)>) -> Result<()> {
+    let mut count: u128 = 0;
+    for (p, _, scale) in &items {
+        if !(scale.is_finite() && *scale >= 1.0 && *scale <= 4096.0) || p.iter().any(|c| !c.is_finite()) {
+            return Err(Error::format(
+                path,
+                format!("grid '{grid}': a node at {p:?} has an impossible size {scale} (not a readable OpenVDB file)"),
+            ));
+        }
+        count = count.saturating_add((*scale as u128).pow(3));
+    }
+    let bytes = count.saturating_mul(std::mem::size_of::<([i32; 3], f64)>() as u128);
+    crate::limits::check_allocation(&format!("grid '{grid}': {count} active voxels (tiles expanded)"), path, bytes)?;
+    out.reserve(count as usize);
     for (p, v, scale) in items {
         let o = p.map(|c| c as i32);
         let n = scale as i32;
         for x in 0..n {
             for y in 0..n {
                 for z in 0..n {
-                    out.push(([o[0] + x, o[1] + y, o[2] + z], v));
+                    out.push(([o[0].saturating_add(x), o[1].saturating_add(y), o[2].saturating_add(z)], v));
                 }
             }
         }
     }
+    Ok(())
 }
 
 /// A label volume from a float or int32 grid: values rounded to uint8 labels, inactive voxels air.
@@ -129,10 +148,15 @@ pub fn read_label_grid(path: &Path) -> Result<LabelGrid> {
     }
     let lo = lo.map(|c| c as i64 - 1);
     let dims: [usize; 3] = std::array::from_fn(|a| (hi[a] as i64 + 1 - lo[a] + 1) as usize);
-    let total = dims.iter().product::<usize>();
-    if total > 1 << 32 {
+    let Some(total) = crate::limits::checked_product(dims.map(|d| d as u128)).filter(|&t| t <= 1 << 40) else {
         return Err(bad(format!("active box of {dims:?} voxels (x, y, z) is too large for a label volume")));
-    }
+    };
+    crate::limits::check_allocation(
+        &format!("grid '{}': the active box of {dims:?} voxels (x, y, z) as dense labels", grid.name),
+        path,
+        total,
+    )?;
+    let total = total as usize;
     let shape = [dims[2], dims[1], dims[0]];
     let mut labels = vec![AIR; total];
     for &(p, v) in &grid.voxels {
@@ -203,9 +227,34 @@ fn open_vdb(path: &Path, splice: Option<(u64, u64, Vec<u8>)>) -> Result<VdbReade
     catch(path, "vdb-rs could not read the file header", move || VdbReader::new(inner))
 }
 
-/// Runs a vdb-rs call, turning both its errors and its panics into errors naming the file.
+thread_local! {
+    /// Set while this thread runs a vdb-rs call: its panics become errors and are not printed.
+    static QUIET: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Installs, once, a panic hook that stays silent for panics inside [`catch`] on this thread and
+/// passes every other panic to the hook that was there before.
+fn install_quiet_hook() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !QUIET.with(|q| q.get()) {
+                previous(info);
+            }
+        }));
+    });
+}
+
+/// Runs a vdb-rs call, turning both its errors and its panics into errors naming the file (a
+/// panic quietly: "not a readable OpenVDB file: ..."). An abort (a failed allocation inside
+/// vdb-rs) cannot be caught; what can be bounded is bounded before the call.
 fn catch<T, E: std::fmt::Display>(path: &Path, what: &str, f: impl FnOnce() -> std::result::Result<T, E>) -> Result<T> {
-    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {
+    install_quiet_hook();
+    let was = QUIET.with(|q| q.replace(true));
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    QUIET.with(|q| q.set(was));
+    match result {
         Ok(Ok(v)) => Ok(v),
         Ok(Err(e)) => Err(Error::format(path, format!("{what}: {e}"))),
         Err(panic) => {
@@ -214,7 +263,7 @@ fn catch<T, E: std::fmt::Display>(path: &Path, what: &str, f: impl FnOnce() -> s
                 .map(|s| s.to_string())
                 .or_else(|| panic.downcast_ref::<String>().cloned())
                 .unwrap_or_else(|| "internal error".into());
-            Err(Error::format(path, format!("{what}: {msg}")))
+            Err(Error::format(path, format!("not a readable OpenVDB file: {what}: {msg}")))
         }
     }
 }
