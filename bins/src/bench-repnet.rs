@@ -10,6 +10,7 @@ use printvol::repnet::data::{Channel, image_data, pyramid_data};
 use printvol::repnet::{Config, Domain, GridData, Model, SamplePlan, TrainOptions, stencil_region, train};
 use printvol::surface::Positions;
 use printvol::{Error, Result};
+use printvol_bins::SeedArg;
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -42,8 +43,8 @@ struct Cli {
     /// Evaluate about this often (seconds) for the curves.
     #[arg(long, default_value_t = 5.0, value_name = "S")]
     eval_every: f64,
-    #[arg(long, default_value_t = 0, value_name = "N")]
-    seed: u64,
+    #[command(flatten)]
+    seed: SeedArg,
     /// Also write every case's curve as JSON lines here.
     #[arg(long, value_name = "OUT.jsonl")]
     json: Option<PathBuf>,
@@ -149,11 +150,11 @@ fn bench_case(
         output_names: (0..data.outputs).map(|i| format!("out{i}")).collect(),
         source: name.into(),
     };
-    let mut model = Model::new(config, domain, cli.seed)?;
+    let mut model = Model::new(config, domain, cli.seed.seed)?;
     let options = TrainOptions {
         epochs: usize::MAX / 2,
         time_budget_s: Some(seconds),
-        seed: cli.seed,
+        seed: cli.seed.seed,
         checkpoint_dir: None,
         checkpoint_every_s: f64::INFINITY,
         eval_every_s: cli.eval_every,

@@ -10,6 +10,7 @@ use printvol::nn::Dense;
 use printvol::nn::adam::Adam;
 use printvol::rng::Pcg32;
 use printvol::rpnn::{self, INPUTS, LEVEL_VALUES, LEVELS, M34, M34Bf16, STATE};
+use printvol_bins::SeedArg;
 use serde_json::{Value, json};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -54,8 +55,8 @@ struct Cli {
     /// Measure only the ceiling and this pass (for profiling one of them).
     #[arg(long, value_enum, value_name = "PASS")]
     only: Option<Pass>,
-    #[arg(long, default_value_t = 0, value_name = "N")]
-    seed: u64,
+    #[command(flatten)]
+    seed: SeedArg,
     /// Also write the measurements as JSON lines here.
     #[arg(long, value_name = "OUT.jsonl")]
     json: Option<PathBuf>,
@@ -184,7 +185,7 @@ fn main() -> ExitCode {
             None if default_model.join(rpnn::WEIGHTS_FILE).exists() => {
                 (rpnn::load_model(&default_model)?.0, "data/models/m34".to_string())
             }
-            None => (M34::init(cli.seed), format!("untrained (init seed {})", cli.seed)),
+            None => (M34::init(cli.seed.seed), format!("untrained (init seed {})", cli.seed.seed)),
         };
         let flops = model.flops();
         record(
@@ -195,7 +196,7 @@ fn main() -> ExitCode {
 
         // The ceiling: one M × 480 × 480 product through the dense layer (nn::matmul, gemm with
         // rayon when called from outside the pool), as the network's 480 × 480 layers call it.
-        let mut rng = Pcg32::new(cli.seed, 1);
+        let mut rng = Pcg32::new(cli.seed.seed, 1);
         let mut layer = Dense::new(STATE, STATE, false);
         layer.weight.iter_mut().for_each(|w| *w = rng.range(-0.05, 0.05) as f32);
         let gx: Vec<f32> = (0..cli.gemm_rows * STATE).map(|_| rng.range(0.0, 1.0) as f32).collect();
@@ -231,7 +232,7 @@ fn main() -> ExitCode {
         );
 
         if cli.only != Some(Pass::Train) {
-            let x = stencils(cli.predict_n, cli.seed);
+            let x = stencils(cli.predict_n, cli.seed.seed);
             let mut y = vec![0f32; cli.predict_n];
             let repeats = if cli.only == Some(Pass::PredictBf16) { 0 } else { cli.repeats };
             let predict_s = fastest(repeats, || model.predict_into(&x, &mut y));
@@ -294,8 +295,8 @@ fn main() -> ExitCode {
         if cli.only.is_none() || cli.only == Some(Pass::Train) {
             // One training step as train-rpnn takes it: the gradient, then Adam over the tensors.
             let b = cli.train_batch;
-            let tx = stencils(b, cli.seed + 1);
-            let mut trng = Pcg32::new(cli.seed, 2);
+            let tx = stencils(b, cli.seed.seed + 1);
+            let mut trng = Pcg32::new(cli.seed.seed, 2);
             let targets: Vec<f32> = (0..b).map(|_| trng.range(0.0, 0.6) as f32).collect();
             let mut trained = model.clone();
             let mut adam = Adam::new(trained.parameter_count(), rpnn::train::LEARNING_RATE);

@@ -6,6 +6,7 @@ use printvol::io::{json::write_json, npy::NpyBlockWriter};
 use printvol::log::{Log, run_tool_naming};
 use printvol::materials::Materials;
 use printvol::volume::Volume;
+use printvol_bins::{MaterialsArg, QuietArg};
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -26,9 +27,8 @@ struct Args {
     /// Input volume: *_discrete_volume.gz, or .npy with its .json sidecar.
     #[arg(long)]
     volume: PathBuf,
-    /// Materials file (reference JSON shape); default: thesis Table 3.1.
-    #[arg(long)]
-    materials: Option<PathBuf>,
+    #[command(flatten)]
+    materials: MaterialsArg,
     #[arg(long, value_enum, default_value = "gauss")]
     kernel: KernelArg,
     /// Gaussian kernels are cut at TRUNCATE·SD (scipy's default).
@@ -37,9 +37,8 @@ struct Args {
     /// Keep the blurred values on the array's faces instead of resetting them to air (Gaussian only).
     #[arg(long)]
     no_border_reset: bool,
-    /// No progress bar.
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    quiet: QuietArg,
     /// Output .npy; the settings go to the same name with .json.
     #[arg(short, long)]
     output: PathBuf,
@@ -48,8 +47,8 @@ struct Args {
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
     run_tool_naming(&[("Gaussian truncation", "--truncate")], || {
-        let log = Log::new("blur-pyramid", args.quiet);
-        let materials = Materials::load_or_default(args.materials.as_deref())?;
+        let log = Log::new("blur-pyramid", args.quiet.quiet);
+        let materials = Materials::load_or_default(args.materials.materials.as_deref())?;
         let volume = Volume::load_checked(&args.volume, &materials)?;
         let kernel = match args.kernel {
             KernelArg::Gauss => Kernel::Gauss,
@@ -73,7 +72,7 @@ fn main() -> std::process::ExitCode {
         let sidecar = PyramidSidecar {
             tool: "blur-pyramid".into(),
             volume: args.volume.clone(),
-            materials: Materials::source_description(args.materials.as_deref()),
+            materials: Materials::source_description(args.materials.materials.as_deref()),
             volume_shape_zyx: volume.shape,
             voxel_size_mm_xyz: volume.voxel_size_xyz(),
             output: args.output.clone(),

@@ -7,6 +7,7 @@ use printvol::io::atomic::write_atomically;
 use printvol::io::json::write_json;
 use printvol::log::{Log, run_tool};
 use printvol::{Error, Result};
+use printvol_bins::QuietArg;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
@@ -40,9 +41,8 @@ struct Args {
     /// Output prefix: writes PREFIX.json and PREFIX.md (atomically; the JSON last).
     #[arg(short, long, value_name = "PREFIX")]
     output: PathBuf,
-    /// Accepted like every tool's; this tool shows no progress.
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    quiet: QuietArg,
 }
 
 /// `PREFIX` + `.ext`, keeping any dots in the prefix.
@@ -58,7 +58,7 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run(args: &Args) -> Result<()> {
-    let log = Log::new("compare", args.quiet);
+    let log = Log::new("compare", args.quiet.quiet);
     let name = match &args.name {
         Some(n) => n.clone(),
         None => args

@@ -10,6 +10,7 @@ use printvol::rpnn;
 use printvol::rpnn::dataset::{Dataset, Errors, SourceCache, StencilInput};
 use printvol::rpnn::train::MEMORY_BUDGET;
 use printvol::{Error, Result};
+use printvol_bins::{QuietArg, SetMaterialsArg};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 
@@ -38,15 +39,13 @@ struct Args {
     /// For --source repnet: DIR/<volume id>/{0,1,2}, the representation networks of each volume.
     #[arg(long, value_name = "DIR")]
     repnet_models: Option<PathBuf>,
-    /// Materials file for every set (default: the one each manifest names, or thesis Table 3.1).
-    #[arg(long, value_name = "M.json")]
-    materials: Option<PathBuf>,
+    #[command(flatten)]
+    materials: SetMaterialsArg,
     /// Write the JSON report here (atomically).
     #[arg(long, value_name = "OUT.json")]
     json: Option<PathBuf>,
-    /// No progress bar.
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    quiet: QuietArg,
 }
 
 /// The errors of one group (a volume, or all pooled) against the ground truth (RMSE linear and
@@ -78,11 +77,11 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run(args: &Args) -> Result<()> {
-    let log = Log::new("eval-rpnn", args.quiet);
+    let log = Log::new("eval-rpnn", args.quiet.quiet);
     let input = StencilInput::from_args(&args.source, args.repnet_models.as_deref())?;
     let (model, config) = rpnn::load_model(&args.model)?;
     let bar = log.progress(0, "volumes");
-    let data = Dataset::load(&args.data, args.materials.as_deref(), &input, &mut |done, total| {
+    let data = Dataset::load(&args.data, args.materials.materials.as_deref(), &input, &mut |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     })?;

@@ -7,6 +7,7 @@ use printvol::generate::training::TrainingOptions;
 use printvol::generate::training_set::TrainingSetSettings;
 use printvol::log::{Log, run_tool};
 use printvol::materials::Materials;
+use printvol_bins::{MaterialsArg, QuietArg};
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -51,12 +52,10 @@ struct Args {
     /// textured slabs and walls add up to at most 1; shells take the rest).
     #[arg(long, value_name = "JSON")]
     options: Option<String>,
-    /// Materials file (reference JSON shape); default: thesis Table 3.1.
-    #[arg(long)]
-    materials: Option<PathBuf>,
-    /// No progress bar.
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    materials: MaterialsArg,
+    #[command(flatten)]
+    quiet: QuietArg,
     /// Output folder (created if missing).
     #[arg(short, long)]
     output: PathBuf,
@@ -65,7 +64,7 @@ struct Args {
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
     run_tool(|| {
-        let log = Log::new("make-training-set", args.quiet);
+        let log = Log::new("make-training-set", args.quiet.quiet);
         let mut options: TrainingOptions = match &args.options {
             Some(text) => serde_json::from_str(text)
                 .map_err(|e| Error::invalid(format!("--options is not valid generator options: {e}")))?,
@@ -78,7 +77,7 @@ fn main() -> std::process::ExitCode {
         }
         let settings = TrainingSetSettings { options, samples_per_volume: args.samples_per_volume, spp: args.spp };
         settings.check()?;
-        let materials = Materials::load_or_default(args.materials.as_deref())?;
+        let materials = Materials::load_or_default(args.materials.materials.as_deref())?;
         let volumes_dir = args.output.join("volumes");
         std::fs::create_dir_all(&volumes_dir).map_err(|e| Error::io(&volumes_dir, e))?;
         log.event(
@@ -103,7 +102,8 @@ fn main() -> std::process::ExitCode {
             bar.inc(1);
         }
         bar.finish_and_clear();
-        let manifest = settings.manifest(args.first, args.count, args.materials.as_deref(), items, log.elapsed_s());
+        let manifest =
+            settings.manifest(args.first, args.count, args.materials.materials.as_deref(), items, log.elapsed_s());
         manifest.write(&args.output)?;
         log.event(
             "done",

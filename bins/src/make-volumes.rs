@@ -5,6 +5,7 @@ use clap::Parser;
 use printvol::Error;
 use printvol::generate::{self, Generator, NAMES};
 use printvol::log::{Log, run_tool};
+use printvol_bins::QuietArg;
 use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -20,15 +21,14 @@ struct Args {
     /// Folder to write into (created if missing).
     #[arg(long, default_value = "data/volumes")]
     out_dir: PathBuf,
-    /// No progress bar.
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    quiet: QuietArg,
 }
 
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
     run_tool(|| {
-        let log = Log::new("make-volumes", args.quiet);
+        let log = Log::new("make-volumes", args.quiet.quiet);
         let names: Vec<&str> =
             if args.only.is_empty() { NAMES.to_vec() } else { args.only.iter().map(String::as_str).collect() };
         std::fs::create_dir_all(&args.out_dir).map_err(|e| Error::io(&args.out_dir, e))?;

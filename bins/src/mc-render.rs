@@ -8,6 +8,7 @@ use printvol::surface::{FaceSet, Positions, exposed_by_flood};
 use printvol::transport::{RenderSettings, RenderSidecar, render, write_appearance};
 use printvol::volume::Volume;
 use printvol::{Error, Result};
+use printvol_bins::{MaterialsArg, QuietArg, SeedArg};
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -22,9 +23,8 @@ struct Args {
     /// Volume: *_discrete_volume.gz or .npy with its .json sidecar.
     #[arg(long)]
     volume: PathBuf,
-    /// Materials file (reference JSON shape); default: thesis Table 3.1.
-    #[arg(long)]
-    materials: Option<PathBuf>,
+    #[command(flatten)]
+    materials: MaterialsArg,
     /// Surface voxels (N, 3) int32 (z, y, x), from surface-voxels.
     #[arg(long)]
     positions: PathBuf,
@@ -34,8 +34,8 @@ struct Args {
     /// Samples per voxel and channel.
     #[arg(long, default_value_t = 512)]
     spp: u32,
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    #[command(flatten)]
+    seed: SeedArg,
     /// Refractive index of the print; 1 gives the index-matched variant.
     #[arg(long, default_value_t = 1.5)]
     ior: f64,
@@ -50,9 +50,8 @@ struct Args {
     /// Edge of the majorant super-voxels in mm.
     #[arg(long, default_value_t = 0.3)]
     supervoxel_mm: f64,
-    /// No progress bar.
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    quiet: QuietArg,
     #[arg(short, long)]
     output: PathBuf,
 }
@@ -60,8 +59,8 @@ struct Args {
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
     run_tool(|| {
-        let log = Log::new("mc-render", args.quiet);
-        let materials = Materials::load_or_default(args.materials.as_deref())?;
+        let log = Log::new("mc-render", args.quiet.quiet);
+        let materials = Materials::load_or_default(args.materials.materials.as_deref())?;
         let volume = Volume::load_checked(&args.volume, &materials)?;
         let positions = Positions::read(&args.positions, Some(volume.shape))?.rows;
         let faces: Vec<u8> = match &args.faces {
@@ -77,7 +76,7 @@ fn main() -> std::process::ExitCode {
         }
         let settings = RenderSettings {
             spp: args.spp,
-            seed: args.seed,
+            seed: args.seed.seed,
             ior: args.ior,
             supervoxel_mm: args.supervoxel_mm,
             target_stderr: args.target_stderr,
@@ -111,7 +110,7 @@ fn write_outputs(args: &Args, a: &printvol::transport::Appearance, settings: &Re
         volume: args.volume.clone(),
         positions: args.positions.clone(),
         faces: args.faces.clone(),
-        materials: Materials::source_description(args.materials.as_deref()),
+        materials: Materials::source_description(args.materials.materials.as_deref()),
         settings: settings.clone(),
         report: a.report.clone(),
         quantity: RenderSidecar::QUANTITY.into(),

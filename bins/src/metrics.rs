@@ -4,6 +4,7 @@ use clap::Parser;
 use printvol::io::json::write_json;
 use printvol::log::run_tool_naming;
 use printvol::metrics::{Options, compare_files};
+use printvol_bins::QuietArg;
 use std::path::PathBuf;
 
 /// Compares two results of one shape and prints a markdown table (and JSON).
@@ -35,9 +36,8 @@ struct Args {
     /// and stencils, voxels whose reference σs and σa are 0 on every channel. The count is reported.
     #[arg(long)]
     exclude_empty: bool,
-    /// Accepted like every tool's; this tool shows no progress.
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    quiet: QuietArg,
 }
 
 /// The library settings this tool's flags set, for its error messages.

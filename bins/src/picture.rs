@@ -6,6 +6,7 @@ use printvol::log::run_tool_naming;
 use printvol::picture::charts::{self, FieldSelection};
 use printvol::picture::figures::{self, CompareOptions, Labelled};
 use printvol::picture::view::{self, Side};
+use printvol_bins::QuietArg;
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -17,9 +18,8 @@ use std::path::PathBuf;
 struct Args {
     #[command(subcommand)]
     command: Command,
-    /// Accepted like every tool's; this tool shows no progress.
-    #[arg(long, global = true)]
-    quiet: bool,
+    #[command(flatten)]
+    quiet: QuietArg,
 }
 
 #[derive(Subcommand)]

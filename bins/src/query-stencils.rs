@@ -7,6 +7,7 @@ use printvol::repnet::RepnetStencils;
 use printvol::stencil::{self, BoxStencils, GaussStencils, StencilFiles, StencilSource};
 use printvol::volume::Volume;
 use printvol::{Error, Result};
+use printvol_bins::{MaterialsArg, QuietArg};
 use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -48,9 +49,8 @@ struct Args {
     #[arg(long, value_name = "V")]
     volume: PathBuf,
 
-    /// Materials JSON (default: the thesis's Table 3.1); used by --source box.
-    #[arg(long, value_name = "M")]
-    materials: Option<PathBuf>,
+    #[command(flatten)]
+    materials: MaterialsArg,
 
     /// Surface voxels: (N, 3) int32 (z, y, x), e.g. surface-voxels' positions.npy.
     #[arg(long, value_name = "P.npy")]
@@ -65,9 +65,8 @@ struct Args {
     #[arg(long, value_name = "DIR")]
     model: Option<PathBuf>,
 
-    /// No progress bar.
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    quiet: QuietArg,
 
     /// Output prefix: writes PREFIX_stencils.npy, PREFIX_positions.npy, PREFIX_out_shape.npy.
     #[arg(short = 'o', long = "output", value_name = "PREFIX")]
@@ -80,14 +79,14 @@ fn main() -> ExitCode {
 }
 
 fn run(args: &Args) -> Result<()> {
-    let log = Log::new("query-stencils", args.quiet);
+    let log = Log::new("query-stencils", args.quiet.quiet);
     if args.source != Source::Repnet && args.model.is_some() {
         return Err(Error::invalid("--model is only used by --source repnet"));
     }
     if args.source == Source::Box && args.pyramid.is_some() {
         return Err(Error::invalid("--pyramid is only used by --source gauss"));
     }
-    let materials = Materials::load_or_default(args.materials.as_deref())?;
+    let materials = Materials::load_or_default(args.materials.materials.as_deref())?;
     let volume = Volume::load_checked(&args.volume, &materials)?;
     let positions = stencil::read_positions(&args.positions, volume.shape)?;
     let start = Instant::now();

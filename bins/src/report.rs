@@ -4,6 +4,7 @@ use clap::Parser;
 use printvol::evaluation::summary::{gather, report_markdown, this_machine};
 use printvol::io::atomic::write_atomically;
 use printvol::log::{Log, run_tool};
+use printvol_bins::QuietArg;
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -35,15 +36,14 @@ struct Args {
     /// The report (markdown, written atomically).
     #[arg(short, long, value_name = "REPORT.md")]
     output: PathBuf,
-    /// Accepted like every tool's; this tool shows no progress.
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    quiet: QuietArg,
 }
 
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
     run_tool(|| {
-        let log = Log::new("report", args.quiet);
+        let log = Log::new("report", args.quiet.quiet);
         let volumes: Vec<String> =
             args.volumes.iter().map(|v| v.trim().to_string()).filter(|v| !v.is_empty()).collect();
         if volumes.is_empty() {

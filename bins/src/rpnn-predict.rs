@@ -6,6 +6,7 @@ use printvol::materials::CHANNELS;
 use printvol::rpnn::{self, M34, ModelConfig};
 use printvol::stencil::{StencilReader, VALUES_PER_VOXEL};
 use printvol::{Error, Result, io::npy};
+use printvol_bins::{QuietArg, SeedArg};
 use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -35,9 +36,8 @@ struct Args {
     #[arg(long, value_name = "PREFIX")]
     stencils: Option<PathBuf>,
 
-    /// No progress bar.
-    #[arg(long, global = true)]
-    quiet: bool,
+    #[command(flatten)]
+    quiet: QuietArg,
 
     /// Output appearance: (N, 3) float32 linear RGB, in the stencils' order.
     #[arg(short = 'o', long = "output", value_name = "OUT.npy")]
@@ -51,8 +51,8 @@ enum Command {
     /// Writes a model with the reference initialisation (TruncatedNormal(0, 0.006) at ±2σ, zero
     /// biases), marked untrained in its config.json: for running the pipeline before training.
     Init {
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
+        #[command(flatten)]
+        seed: SeedArg,
         /// Output model folder (created).
         #[arg(short = 'o', long = "output", value_name = "DIR")]
         output: PathBuf,
@@ -73,8 +73,8 @@ fn main() -> ExitCode {
             println!("{}", model.parameter_count());
             Ok(())
         }
-        Some(Command::Init { seed, output }) => {
-            let log = Log::new("rpnn-predict", args.quiet);
+        Some(Command::Init { seed: SeedArg { seed }, output }) => {
+            let log = Log::new("rpnn-predict", args.quiet.quiet);
             let model = M34::init(*seed);
             let config = ModelConfig::untrained(*seed);
             rpnn::save_model(output, &model, &config)?;
@@ -94,7 +94,7 @@ fn predict(args: &Args) -> Result<()> {
     };
     let (model_dir, prefix, output) =
         (need(&args.model, "--model")?, need(&args.stencils, "--stencils")?, need(&args.output, "-o")?);
-    let log = Log::new("rpnn-predict", args.quiet);
+    let log = Log::new("rpnn-predict", args.quiet.quiet);
     let (model, config) = rpnn::load_model(&model_dir)?;
     if !config.trained {
         log.event(

@@ -5,6 +5,7 @@ use printvol::Error;
 use printvol::log::{Log, run_tool};
 use printvol::surface::{self, Face, FaceSet, Method, Options};
 use printvol::volume::Volume;
+use printvol_bins::QuietArg;
 use serde_json::{Map, json};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -42,9 +43,8 @@ struct Args {
     #[arg(long, default_value_t = surface::DEFAULT_NORMAL_SIGMA_MM, value_name = "MM")]
     normal_sigma_mm: f64,
 
-    /// No progress display (this tool has none; accepted like every tool's).
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    quiet: QuietArg,
 
     /// Output folder (created if missing).
     #[arg(short = 'o', long = "output", value_name = "OUT_DIR")]
@@ -54,7 +54,7 @@ struct Args {
 fn main() -> ExitCode {
     let args = Args::parse();
     run_tool(|| {
-        let log = Log::new("surface-voxels", args.quiet);
+        let log = Log::new("surface-voxels", args.quiet.quiet);
         let volume = Volume::load(&args.volume)?;
         let options = Options { method: args.method, faces: args.faces, normal_sigma_mm: args.normal_sigma_mm };
         let start = Instant::now();

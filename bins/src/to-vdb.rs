@@ -4,10 +4,12 @@ use clap::{ArgGroup, Parser};
 use printvol::filters::pyramid::LEVELS;
 use printvol::io::npy::{Array, read_array};
 use printvol::log::{Log, run_tool};
+use printvol::surface::Positions;
 use printvol::vdb::layout::{GridSpec, Layout, Source, grid_specs};
 use printvol::vdb::{Compression, Grid, GridBuilder, Transform, VdbValue, VdbWriter};
 use printvol::volume::Volume;
 use printvol::{Error, Result};
+use printvol_bins::QuietArg;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -71,9 +73,8 @@ struct Args {
     #[arg(long, value_name = "B", allow_hyphen_values = true)]
     background: Option<f32>,
 
-    /// No progress bar.
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    quiet: QuietArg,
 
     /// Output .vdb (written to a temporary file and renamed; nothing is left on failure).
     #[arg(short = 'o', long = "output", value_name = "OUT.vdb")]
@@ -92,7 +93,7 @@ fn parse_xyz(s: &str) -> std::result::Result<[f64; 3], String> {
 fn main() -> ExitCode {
     let args = Args::parse();
     run_tool(|| {
-        let log = Log::new("to-vdb", args.quiet);
+        let log = Log::new("to-vdb", args.quiet.quiet);
         let (voxel, fit) = match (&args.voxel_size, &args.like) {
             (Some(v), _) => (*v, None),
             (None, Some(path)) => {
@@ -113,7 +114,9 @@ fn main() -> ExitCode {
                 ),
             ));
         }
-        let layout = Layout::classify(&args.values, &values.shape, args.positions.as_deref(), fit)?;
+        let read_positions = |path: &Path, within| Positions::read(path, within).map(|p| p.rows);
+        let layout =
+            Layout::classify(&args.values, &values.shape, args.positions.as_deref(), fit, LEVELS, read_positions)?;
         let background = args.background.unwrap_or(layout.default_background());
         if !background.is_finite() {
             return Err(Error::invalid(format!("--background {background} must be finite")));
@@ -133,7 +136,7 @@ fn main() -> ExitCode {
                     put(&mut writer, build_scalar(&args, &layout, &values, background, c)?, spec, transform)?
                 }
                 Source::Level { channel, level, coefficient } => {
-                    let Layout::Pyramid { shape } = layout else { unreachable!() };
+                    let Layout::Pyramid { shape, .. } = layout else { unreachable!() };
                     let n = shape.iter().product::<usize>();
                     let base = (channel * LEVELS + level) * n;
                     let at = |i: usize| values.data[(base + i) * 2 + coefficient];

@@ -8,6 +8,7 @@ use printvol::repnet::train::{LevelMetrics, level_metrics, subsample};
 use printvol::repnet::{Config, Domain, GridData, Model, SamplePlan, TrainOptions, stencil_region, train};
 use printvol::surface::Positions;
 use printvol::{Error, Result};
+use printvol_bins::{QuietArg, SeedArg};
 use serde_json::{Value, json};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -77,8 +78,8 @@ enum Command {
         /// Evaluate at most N random cells per level and set (default: all cells).
         #[arg(long, value_name = "N")]
         max_cells: Option<usize>,
-        #[arg(long, default_value_t = 0, value_name = "N")]
-        seed: u64,
+        #[command(flatten)]
+        seed: SeedArg,
     },
     /// (N, O) float32 de-normalised values (σs, σa in 1/mm) at the centres of the voxels (or
     /// pixels) of P.npy, (N, d) int32 (z, y, x), at blur level L.
@@ -113,8 +114,8 @@ struct TrainArgs {
     /// Train for S seconds with the learning-rate schedule scaled to the budget.
     #[arg(long, value_name = "S")]
     time_budget: Option<f64>,
-    #[arg(long, default_value_t = 0, value_name = "N")]
-    seed: u64,
+    #[command(flatten)]
+    seed: SeedArg,
     /// Override the config's batch_size.
     #[arg(long, value_name = "N")]
     batch_size: Option<usize>,
@@ -139,9 +140,8 @@ struct TrainArgs {
     /// The least samples per level and epoch with --bandwidth-sampling.
     #[arg(long, default_value_t = 65536, value_name = "N")]
     min_level_samples: usize,
-    /// Hide the progress bar.
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    quiet: QuietArg,
     #[arg(short, long, value_name = "DIR")]
     output: PathBuf,
 }
@@ -175,7 +175,7 @@ fn run_training(
     config: Config,
     region: Option<Vec<Vec<u32>>>,
 ) -> Result<Model> {
-    let log = Log::new("train-repnet", args.quiet);
+    let log = Log::new("train-repnet", args.quiet.quiet);
     let domain = Domain {
         kind: kind.into(),
         shape: data.shape.clone(),
@@ -184,7 +184,7 @@ fn run_training(
         output_names: names,
         source: source.display().to_string(),
     };
-    let mut model = Model::new(&config, domain, args.seed)
+    let mut model = Model::new(&config, domain, args.seed.seed)
         .map_err(|e| Error::invalid(format!("{}: {e}", args.config.display())))?;
     if let Some(init) = &args.init {
         let other = Model::load(init)?;
@@ -210,12 +210,12 @@ fn run_training(
     let options = TrainOptions {
         epochs,
         time_budget_s: args.time_budget,
-        seed: args.seed,
+        seed: args.seed.seed,
         checkpoint_dir: Some(out.join("checkpoint")),
         checkpoint_every_s: args.checkpoint_every,
         eval_every_s: args.eval_every,
         eval_cells: args.eval_cells,
-        quiet: args.quiet,
+        quiet: args.quiet.quiet,
         plan: SamplePlan {
             region,
             bandwidth_stride: args.bandwidth_sampling,
@@ -302,7 +302,7 @@ fn main() -> ExitCode {
             };
             run_training("volume", &pyramid, data, channel.output_names(), &train, config, region).map(|_| ())
         }
-        Command::Eval { model, pyramid, channel, surface, max_cells, seed } => {
+        Command::Eval { model, pyramid, channel, surface, max_cells, seed: SeedArg { seed } } => {
             let m = Model::load(&model)?;
             let data = pyramid_data(&pyramid, channel)?;
             if data.shape != m.domain.shape || data.outputs != m.outputs() || data.level_sd != m.domain.level_sd {

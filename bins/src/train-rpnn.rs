@@ -16,6 +16,7 @@ use printvol::rpnn::train::{
 use printvol::rpnn::{self, M34, ModelConfig};
 use printvol::stencil::VALUES_PER_VOXEL;
 use printvol::{Error, Result};
+use printvol_bins::{QuietArg, SetMaterialsArg};
 use serde_json::{Value, json};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -94,15 +95,13 @@ struct Args {
     /// give a larger --epochs). Writes into the same folder.
     #[arg(long, value_name = "MODEL_DIR")]
     resume: Option<PathBuf>,
-    /// Materials file for every set (default: the one each manifest names, or thesis Table 3.1).
-    #[arg(long, value_name = "M.json")]
-    materials: Option<PathBuf>,
+    #[command(flatten)]
+    materials: SetMaterialsArg,
     /// Model name in config.json (default: the output folder's name).
     #[arg(long)]
     name: Option<String>,
-    /// No progress bar.
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    quiet: QuietArg,
     /// Output model folder (created); with --resume, the resumed folder.
     #[arg(short = 'o', long = "output", value_name = "MODEL_DIR", required_unless_present = "resume")]
     output: Option<PathBuf>,
@@ -178,7 +177,7 @@ fn given_settings(args: &Args) -> Vec<&'static str> {
 }
 
 fn run(args: &Args) -> Result<()> {
-    let log = Log::new("train-rpnn", args.quiet);
+    let log = Log::new("train-rpnn", args.quiet.quiet);
     let requested = requested_options(args)?;
     requested.check()?;
     let out = match (&args.resume, &args.output) {
@@ -258,7 +257,7 @@ fn run(args: &Args) -> Result<()> {
     let load_start = std::time::Instant::now();
     let bar = log.progress(0, "volumes");
     let input = StencilInput::from_args(&args.source, args.repnet_models.as_deref())?;
-    let mut data = Dataset::load(&args.data, args.materials.as_deref(), &input, &mut |done, total| {
+    let mut data = Dataset::load(&args.data, args.materials.materials.as_deref(), &input, &mut |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     })?;

@@ -3,19 +3,18 @@
 //!
 //! - sparse: (N,) or (N, 3) values, row i at voxel i of an int32 (N, 3) positions file;
 //! - dense: (z, y, x) or (z, y, x, 3);
-//! - pyramid: (3, 9, z, y, x, 2), blur-pyramid's output, one FloatGrid per channel, level and
+//! - pyramid: (3, L, z, y, x, 2) (L = 9), blur-pyramid's output, one FloatGrid per channel, level and
 //!   coefficient, named `NAME_c<channel>_l<level>_sigma_s` and `..._sigma_a`.
 //!
 //! 3-component values become one Vec3SGrid `NAME`, or with per-channel grids three FloatGrids
 //! `NAME_c0`, `NAME_c1`, `NAME_c2` (red, green, blue).
 
-use crate::filters::pyramid::LEVELS;
-use crate::surface::Positions;
+use crate::metrics::layout::COEFFICIENT_NAMES;
 use crate::{Error, Result};
 use std::path::Path;
 
 /// The names of a pyramid's two coefficients, in the order of its last axis.
-pub const PYRAMID_COEFFICIENTS: [&str; 2] = ["sigma_s", "sigma_a"];
+pub const PYRAMID_COEFFICIENTS: [&str; 2] = COEFFICIENT_NAMES;
 
 /// What the values array holds.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -24,19 +23,23 @@ pub enum Layout {
     Sparse { positions: Vec<[i32; 3]>, components: usize },
     /// (z, y, x) or (z, y, x, 3) values.
     Dense { shape: [usize; 3], components: usize },
-    /// (3, 9, z, y, x, 2) pyramid coefficients.
-    Pyramid { shape: [usize; 3] },
+    /// (3, levels, z, y, x, 2) pyramid coefficients.
+    Pyramid { shape: [usize; 3], levels: usize },
 }
 
 impl Layout {
     /// Classifies values of `shape` (read from `values`) by rank and checks them against the
-    /// positions file, if any (read here; row i holds values[i]), and against the (z, y, x) shape
-    /// of the volume `fit` names, if any.
+    /// positions file, if any, and against the (z, y, x) shape of the volume `fit` names, if any.
+    /// A pyramid has `pyramid_levels` levels (the pyramid's `LEVELS`). The positions file is read
+    /// with `read_positions(path, fit's shape)` (rows (z, y, x), row i holding values[i]) once
+    /// the values' shape suits positions.
     pub fn classify(
         values: &Path,
         shape: &[usize],
         positions: Option<&Path>,
         fit: Option<(&Path, [usize; 3])>,
+        pyramid_levels: usize,
+        read_positions: impl FnOnce(&Path, Option<[usize; 3]>) -> Result<Vec<[i32; 3]>>,
     ) -> Result<Layout> {
         let check_fit = |zyx: [usize; 3]| match fit {
             Some((like, want)) if want != zyx => Err(Error::format(
@@ -56,20 +59,22 @@ impl Layout {
                     ));
                 }
             };
-            let p = Positions::read(ppath, fit.map(|(_, dims)| dims))?;
+            let p = read_positions(ppath, fit.map(|(_, dims)| dims))?;
             if p.len() != shape[0] {
                 return Err(Error::format(
                     values,
                     format!("{} rows of values but {} positions in {}", shape[0], p.len(), ppath.display()),
                 ));
             }
-            let positions = p.rows.iter().map(|zyx| [zyx[2], zyx[1], zyx[0]]).collect();
+            let positions = p.iter().map(|zyx| [zyx[2], zyx[1], zyx[0]]).collect();
             return Ok(Layout::Sparse { positions, components });
         }
         match *shape {
             [z, y, x] => check_fit([z, y, x]).map(|()| Layout::Dense { shape: [z, y, x], components: 1 }),
             [z, y, x, 3] => check_fit([z, y, x]).map(|()| Layout::Dense { shape: [z, y, x], components: 3 }),
-            [3, LEVELS, z, y, x, 2] => check_fit([z, y, x]).map(|()| Layout::Pyramid { shape: [z, y, x] }),
+            [3, l, z, y, x, 2] if l == pyramid_levels => {
+                check_fit([z, y, x]).map(|()| Layout::Pyramid { shape: [z, y, x], levels: l })
+            }
             [_] | [_, _] => {
                 Err(Error::format(values, format!("values of shape {shape:?} need --positions (N, 3) int32")))
             }
@@ -126,7 +131,7 @@ pub fn pyramid_grid_name(name: &str, channel: usize, level: usize, coefficient: 
 }
 
 /// The grids written from values of `layout`, in file order: for a pyramid, per channel, per
-/// level of `levels` (default: all, in order), sigma_s then sigma_a; 3-component values as one
+/// level of `levels` (default: all the pyramid's, in order), sigma_s then sigma_a; 3-component values as one
 /// Vec3SGrid, or three FloatGrids with `per_channel`; scalar values as one FloatGrid.
 pub fn grid_specs(name: &str, layout: &Layout, per_channel: bool, levels: Option<&[usize]>) -> Vec<GridSpec> {
     match layout {
@@ -139,8 +144,8 @@ pub fn grid_specs(name: &str, layout: &Layout, per_channel: bool, levels: Option
         Layout::Sparse { .. } | Layout::Dense { .. } => {
             vec![GridSpec { name: name.to_string(), source: Source::Component(0) }]
         }
-        Layout::Pyramid { .. } => {
-            let all: Vec<usize> = (0..LEVELS).collect();
+        Layout::Pyramid { levels: count, .. } => {
+            let all: Vec<usize> = (0..*count).collect();
             let levels = levels.unwrap_or(&all);
             let mut specs = Vec::new();
             for channel in 0..3 {
@@ -163,17 +168,26 @@ mod tests {
     use super::*;
     use std::path::PathBuf;
 
+    const LEVELS: usize = 9;
+
     fn classify(shape: &[usize], fit: Option<[usize; 3]>) -> Result<Layout> {
         let like = PathBuf::from("like.npy");
-        Layout::classify(Path::new("v.npy"), shape, None, fit.map(|f| (like.as_path(), f)))
+        let unread = |_: &Path, _: Option<[usize; 3]>| -> Result<Vec<[i32; 3]>> { panic!("no positions") };
+        Layout::classify(Path::new("v.npy"), shape, None, fit.map(|f| (like.as_path(), f)), LEVELS, unread)
     }
 
     #[test]
     fn values_are_classified_by_rank() {
         assert_eq!(classify(&[4, 5, 6], None).unwrap(), Layout::Dense { shape: [4, 5, 6], components: 1 });
         assert_eq!(classify(&[4, 5, 6, 3], None).unwrap(), Layout::Dense { shape: [4, 5, 6], components: 3 });
-        assert_eq!(classify(&[3, LEVELS, 4, 5, 6, 2], None).unwrap(), Layout::Pyramid { shape: [4, 5, 6] });
-        assert_eq!(classify(&[3, LEVELS, 4, 5, 6, 2], Some([4, 5, 6])).unwrap(), Layout::Pyramid { shape: [4, 5, 6] });
+        assert_eq!(
+            classify(&[3, LEVELS, 4, 5, 6, 2], None).unwrap(),
+            Layout::Pyramid { shape: [4, 5, 6], levels: LEVELS }
+        );
+        assert_eq!(
+            classify(&[3, LEVELS, 4, 5, 6, 2], Some([4, 5, 6])).unwrap(),
+            Layout::Pyramid { shape: [4, 5, 6], levels: LEVELS }
+        );
         let e = classify(&[10, 3], None).unwrap_err().to_string();
         assert!(e.starts_with("v.npy: ") && e.contains("need --positions"), "{e}");
         let e = classify(&[4, 5, 6, 2], None).unwrap_err().to_string();
@@ -184,18 +198,22 @@ mod tests {
 
     #[test]
     fn positioned_values_read_their_positions() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("p.npy");
-        Positions::write(&p, &[[1, 2, 3], [4, 5, 6]]).unwrap();
         let v = Path::new("v.npy");
-        let layout = Layout::classify(v, &[2, 3], Some(&p), None).unwrap();
+        let p = Path::new("p.npy");
+        let read = |path: &Path, within: Option<[usize; 3]>| -> Result<Vec<[i32; 3]>> {
+            assert_eq!((path, within), (p, None));
+            Ok(vec![[1, 2, 3], [4, 5, 6]])
+        };
+        let layout = Layout::classify(v, &[2, 3], Some(p), None, LEVELS, read).unwrap();
         assert_eq!(layout, Layout::Sparse { positions: vec![[3, 2, 1], [6, 5, 4]], components: 3 });
         assert_eq!(layout.components(), Some(3));
         assert_eq!(layout.default_background(), -1.0);
-        assert_eq!(Layout::classify(v, &[2], Some(&p), None).unwrap().components(), Some(1));
-        let e = Layout::classify(v, &[3, 3], Some(&p), None).unwrap_err().to_string();
+        assert_eq!(Layout::classify(v, &[2], Some(p), None, LEVELS, read).unwrap().components(), Some(1));
+        let e = Layout::classify(v, &[3, 3], Some(p), None, LEVELS, read).unwrap_err().to_string();
         assert!(e.contains("3 rows of values but 2 positions"), "{e}");
-        let e = Layout::classify(v, &[2, 2, 2], Some(&p), None).unwrap_err().to_string();
+        let unread =
+            |_: &Path, _: Option<[usize; 3]>| -> Result<Vec<[i32; 3]>> { panic!("read before the shape check") };
+        let e = Layout::classify(v, &[2, 2, 2], Some(p), None, LEVELS, unread).unwrap_err().to_string();
         assert!(e.contains("(N,) or (N, 3)"), "{e}");
     }
 
@@ -211,7 +229,7 @@ mod tests {
             grid_specs("s", &scalar, false, None),
             [GridSpec { name: "s".into(), source: Source::Component(0) }]
         );
-        let pyramid = Layout::Pyramid { shape: [1, 1, 1] };
+        let pyramid = Layout::Pyramid { shape: [1, 1, 1], levels: LEVELS };
         assert_eq!(pyramid.components(), None);
         assert_eq!(pyramid.default_background(), 0.0);
         let specs = grid_specs("p", &pyramid, false, Some(&[3, 0]));

@@ -1,0 +1,38 @@
+//! Flags that many tools share, declared once: each tool takes them with `#[command(flatten)]`,
+//! so that a flag has one name, one help text and one default everywhere.
+
+use clap::Args;
+use std::path::PathBuf;
+
+/// `--quiet`, which every tool accepts (also those that show no progress). Global, so that a
+/// tool with subcommands takes it before or after the subcommand.
+#[derive(Args, Debug, Clone, Copy, Default)]
+pub struct QuietArg {
+    /// No progress bar (every tool accepts it; some show none).
+    #[arg(long, global = true)]
+    pub quiet: bool,
+}
+
+/// `--materials M.json` of the tools that read one volume's materials.
+#[derive(Args, Debug, Clone, Default)]
+pub struct MaterialsArg {
+    /// Materials file (reference JSON shape); default: thesis Table 3.1.
+    #[arg(long, value_name = "M.json")]
+    pub materials: Option<PathBuf>,
+}
+
+/// `--materials M.json` of the tools that read training sets, each of which names its own.
+#[derive(Args, Debug, Clone, Default)]
+pub struct SetMaterialsArg {
+    /// Materials file for every set (default: the one each manifest names, or thesis Table 3.1).
+    #[arg(long, value_name = "M.json")]
+    pub materials: Option<PathBuf>,
+}
+
+/// `--seed N` of the tools whose random numbers all derive from one seed, 0 unless given.
+#[derive(Args, Debug, Clone, Copy, Default)]
+pub struct SeedArg {
+    /// Seed of the random numbers.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub seed: u64,
+}
