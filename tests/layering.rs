@@ -1,7 +1,8 @@
 //! The library's modules depend on each other in one direction only: no module imports a module
 //! that imports it back, directly or through others. The graph is read from the sources (every
 //! `crate::module` path outside comments, including grouped `use crate::{a::…, b}`), so a new
-//! cycle fails this test the moment it is written. The layers are listed in the README (Layout).
+//! cycle fails this test the moment it is written. Each module also uses only modules of its own
+//! layer or lower ones, the layers of the README's Layout section ([`LAYERS`]).
 
 mod common;
 
@@ -9,6 +10,19 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
 type Graph = BTreeMap<String, BTreeSet<String>>;
+
+/// The README's layers, lowest first.
+const LAYERS: [&[&str]; 5] = [
+    &["error", "limits", "rng", "log", "io", "materials", "metrics"],
+    &["vdb", "volume"],
+    &["generate", "filters", "surface", "transport"],
+    &["nn", "stencil", "repnet", "rpnn"],
+    &["picture", "evaluation"],
+];
+
+fn layer_of(module: &str) -> Option<usize> {
+    LAYERS.iter().position(|layer| layer.contains(&module))
+}
 
 /// The top-level module a source file belongs to: `lib/src/io/npy.rs` → `io`, `volume.rs` → `volume`.
 fn module_of(relative: &Path) -> Option<String> {
@@ -142,9 +156,21 @@ fn library_modules_form_no_cycle() {
         assert!(graph[from].contains(to), "expected {from} → {to} in {:?}", graph[from]);
     }
     match layers(&graph) {
-        Ok(order) => println!("layers, lowest first: {}", order.join(", ")),
+        Ok(order) => println!("dependency order, lowest first: {}", order.join(", ")),
         Err(cycle) => panic!("module cycle: {}", cycle.join(" → ")),
     }
+    let mut upward = Vec::new();
+    for (from, deps) in &graph {
+        let Some(l) = layer_of(from) else { panic!("module {from} is in no layer: add it to LAYERS and the README") };
+        for to in deps {
+            match layer_of(to) {
+                Some(m) if m > l => upward.push(format!("{from} (layer {}) uses {to} (layer {})", l + 1, m + 1)),
+                Some(_) => {}
+                None => panic!("module {to} (used by {from}) is in no layer: add it to LAYERS and the README"),
+            }
+        }
+    }
+    assert!(upward.is_empty(), "dependencies that go up the layers: {upward:?}");
 }
 
 #[test]
