@@ -9,6 +9,10 @@ SPP ?= $(SPP_$(QUALITY))
 RPNN_MODEL ?= data/models/m34
 RPNN_MODEL_GAUSS ?= data/models/m34-gauss
 RPNN_MODEL_REPNET ?= data/models/m34-repnet
+# The appearance network's arithmetic: f32 (the same outputs on every machine) or bf16 (Intel AMX,
+# about 5x faster; held-out error unchanged, README). Recorded in settings.txt unless f32.
+RPNN_PRECISION ?= f32
+RPNN_PRECISION_SETTING := $(if $(filter-out f32,$(RPNN_PRECISION)), precision=$(RPNN_PRECISION))
 # The representation network of Config C: Table 5.8 for the complex sphere, Table 5.6 for the slabs.
 REPNET_CONFIG ?= data/configs/repnet/$(if $(filter sphere5mm9,$(VOLUME)),table-5.8,table-5.6).json
 # Seconds of training per channel. The thesis trained 15 epochs (slabs, 35 for colorchecker) and 100
@@ -40,12 +44,12 @@ $(RPNN_MODEL)/weights.safetensors:
 # settings-stamp), rewritten only when they change: a changed QUALITY, SPP, REPNET_BUDGET,
 # REPNET_CONFIG or RPNN_MODEL reruns the configs it concerns and no other. A retrained model or an
 # edited network config reruns them too.
-CONFIG_SETTINGS_a = quality=$(QUALITY) volume=$(VOLUME_FILE) rpnn_model=$(RPNN_MODEL)
+CONFIG_SETTINGS_a = quality=$(QUALITY) volume=$(VOLUME_FILE) rpnn_model=$(RPNN_MODEL)$(RPNN_PRECISION_SETTING)
 CONFIG_SETTINGS_b = $(CONFIG_SETTINGS_a)
 CONFIG_SETTINGS_c = $(CONFIG_SETTINGS_a) repnet_config=$(REPNET_CONFIG) repnet_budget=$(REPNET_BUDGET)
 CONFIG_SETTINGS_d = quality=$(QUALITY) volume=$(VOLUME_FILE) spp=$(SPP)
-CONFIG_SETTINGS_b-tuned = quality=$(QUALITY) volume=$(VOLUME_FILE) rpnn_model=$(RPNN_MODEL_GAUSS)
-CONFIG_SETTINGS_c-tuned = quality=$(QUALITY) volume=$(VOLUME_FILE) rpnn_model=$(RPNN_MODEL_REPNET)
+CONFIG_SETTINGS_b-tuned = quality=$(QUALITY) volume=$(VOLUME_FILE) rpnn_model=$(RPNN_MODEL_GAUSS)$(RPNN_PRECISION_SETTING)
+CONFIG_SETTINGS_c-tuned = quality=$(QUALITY) volume=$(VOLUME_FILE) rpnn_model=$(RPNN_MODEL_REPNET)$(RPNN_PRECISION_SETTING)
 ALL_CONFIGS := a b b-tuned c c-tuned d
 $(foreach x,$(ALL_CONFIGS),$(eval $(call settings-stamp,$(OUT)/config-$(x)/settings.txt,$(CONFIG_SETTINGS_$(x)))))
 $(foreach x,$(ALL_CONFIGS),$(OUT)/config-$(x)/appearance.npy): $(OUT)/config-%/appearance.npy: $(OUT)/config-%/settings.txt
@@ -55,14 +59,14 @@ $(OUT)/config-c/appearance.npy: $(REPNET_CONFIG)
 $(OUT)/config-a/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy | build rpnn-model-present
 	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
 	$(STAGE) stencils -- $(BIN)/query-stencils --source box --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --quiet -o $(@D)/stencils
-	$(STAGE) rpnn -- $(BIN)/rpnn-predict --model $(RPNN_MODEL) --stencils $(@D)/stencils --quiet -o $@
+	$(STAGE) rpnn -- $(BIN)/rpnn-predict --precision $(RPNN_PRECISION) --model $(RPNN_MODEL) --stencils $(@D)/stencils --quiet -o $@
 	$(call finish-config)
 
 # B and B tuned: Gaussian stencils through the appearance model $(1).
 define gauss-config
 	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
 	$(STAGE) stencils -- $(BIN)/query-stencils --source gauss --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --pyramid $(OUT)/pyramid-gauss.npy --quiet -o $(@D)/stencils
-	$(STAGE) rpnn -- $(BIN)/rpnn-predict --model $(1) --stencils $(@D)/stencils --quiet -o $@
+	$(STAGE) rpnn -- $(BIN)/rpnn-predict --precision $(RPNN_PRECISION) --model $(1) --stencils $(@D)/stencils --quiet -o $@
 	$(call finish-config)
 endef
 
@@ -80,7 +84,7 @@ $(OUT)/config-c/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyram
 	$(STAGE) eval-stencils-gauss -- $(BIN)/query-stencils --source gauss --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --pyramid $(OUT)/pyramid-gauss.npy --quiet -o $(@D)/gauss
 	$(STAGE) eval-representation -- $(BIN)/metrics --reference $(@D)/gauss_stencils.npy --prediction $(@D)/repnet-stencils_stencils.npy --json $(@D)/representation.json --quiet > /dev/null
 	rm -f $(@D)/gauss_stencils.npy $(@D)/gauss_positions.npy $(@D)/gauss_out_shape.npy
-	$(STAGE) rpnn -- $(BIN)/rpnn-predict --model $(RPNN_MODEL) --stencils $(@D)/repnet-stencils --quiet -o $@
+	$(STAGE) rpnn -- $(BIN)/rpnn-predict --precision $(RPNN_PRECISION) --model $(RPNN_MODEL) --stencils $(@D)/repnet-stencils --quiet -o $@
 	$(call finish-config)
 
 # The fine-tuned variants (thesis §6): B's Gaussian stencils through m34 fine-tuned on Gaussian
@@ -99,7 +103,7 @@ $(OUT)/config-c-tuned/appearance.npy: $(OUT)/config-c/appearance.npy $(RPNN_MODE
 	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
 	@test -f $(OUT)/config-c/repnet-stencils_stencils.npy || { echo "$(OUT)/config-c/repnet-stencils_stencils.npy is gone: rerun config-c (rm $(OUT)/config-c/appearance.npy)"; exit 1; }
 	$(BIN)/stage reuse --from $(OUT)/config-c/stages.jsonl --skip rpnn --skip 'eval*' --log $(@D)/stages.jsonl
-	$(STAGE) rpnn -- $(BIN)/rpnn-predict --model $(RPNN_MODEL_REPNET) --stencils $(OUT)/config-c/repnet-stencils --quiet -o $@
+	$(STAGE) rpnn -- $(BIN)/rpnn-predict --precision $(RPNN_PRECISION) --model $(RPNN_MODEL_REPNET) --stencils $(OUT)/config-c/repnet-stencils --quiet -o $@
 	$(call finish-config)
 
 $(OUT)/config-d/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy | build

@@ -118,6 +118,33 @@ fn forward_pass_matches_the_library_and_numpy() {
     assert!(result.status.success(), "check_rpnn.py failed:\n{stdout}\n{}", String::from_utf8_lossy(&result.stderr));
 }
 
+/// `--precision bf16` runs the AMX pass where the CPU has AMX: within bf16 rounding of the f32
+/// outputs (the products' inputs rounded to 8 bits of mantissa); elsewhere it fails, naming the flag.
+#[test]
+fn bf16_precision_is_close_to_f32_or_refused_without_amx() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let model = random_model(23);
+    rpnn::save_model(&d.join("m"), &model, &ModelConfig { name: "test-random".into(), ..ModelConfig::untrained(0) })
+        .unwrap();
+    let prefix = d.join("st");
+    let data = write_random_stencils(&prefix, 64, 24);
+    let out = d.join("a.npy");
+    let args = ["--model", s(&d.join("m")), "--stencils", s(&prefix), "--precision", "bf16", "--quiet", "-o", s(&out)];
+    if !printvol::nn::amx::available() {
+        assert_fails_cleanly(EXE, &args, "--precision (precision): bf16 inference needs Intel AMX", Some(&out));
+        return;
+    }
+    run_ok(EXE, &args);
+    let got = npy::read_array::<f32>(&out).unwrap().data;
+    let want = model.predict(&data);
+    let scale = want.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-6);
+    let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+    println!("bf16 against f32: largest difference {worst:.2e} of outputs up to {scale:.3}");
+    assert!(worst <= 0.02 * scale, "bf16 differs from f32 by {worst} (outputs up to {scale})");
+    assert_ne!(got, want, "bf16 should round somewhere: is the bf16 pass running?");
+}
+
 #[test]
 fn pipeline_from_box_stencils() {
     let dir = tempfile::tempdir().unwrap();
@@ -186,6 +213,9 @@ fn bad_input_fails_cleanly_and_writes_nothing() {
     let bad = |name: &str, write: &dyn Fn(&Path)| {
         let p = d.join(name);
         write(&StencilFiles::new(&p).stencils);
+        // The companion positions (a missing one is an error of its own), for the 2 voxels the
+        // cases that get past the header hold.
+        npy::write_array(&StencilFiles::new(&p).positions, &[2, 3], &[0i32; 6]).unwrap();
         p
     };
     let p = bad("shape", &|f| npy::write_array(f, &[2, 3, 9, 9, 3, 6, 1], &vec![0f32; 2 * 4374]).unwrap());

@@ -6,9 +6,9 @@ use printvol::io::json::write_json;
 use printvol::io::npy::read_array_shaped;
 use printvol::log::{Log, run_tool_naming};
 use printvol::materials::CHANNELS;
-use printvol::rpnn;
 use printvol::rpnn::dataset::{Dataset, Errors, SourceCache, StencilInput};
 use printvol::rpnn::train::MEMORY_BUDGET;
+use printvol::rpnn::{self, Precision};
 use printvol::{Error, Result};
 use printvol_bins::{QuietArg, SetMaterialsArg};
 use serde_json::{Value, json};
@@ -41,6 +41,9 @@ struct Args {
     repnet_models: Option<PathBuf>,
     #[command(flatten)]
     materials: SetMaterialsArg,
+    /// Arithmetic of the network, as rpnn-predict's --precision: f32 or bf16 (Intel AMX).
+    #[arg(long, default_value = "f32", value_parser = ["f32", "bf16"])]
+    precision: String,
     /// Write the JSON report here (atomically).
     #[arg(long, value_name = "OUT.json")]
     json: Option<PathBuf>,
@@ -68,8 +71,12 @@ fn group_errors(name: &Path, truth: Vec<f32>, prediction: Vec<f32>, stderr: Opti
 }
 
 /// The library settings this tool's flags set, for its error messages.
-const FLAGS: &[(&str, &str)] =
-    &[("stencil source", "--source"), ("representation networks", "--repnet-models"), ("training sets", "--data")];
+const FLAGS: &[(&str, &str)] = &[
+    ("stencil source", "--source"),
+    ("representation networks", "--repnet-models"),
+    ("training sets", "--data"),
+    ("precision", "--precision"),
+];
 
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
@@ -80,6 +87,8 @@ fn run(args: &Args) -> Result<()> {
     let log = Log::new("eval-rpnn", args.quiet.quiet);
     let input = StencilInput::from_args(&args.source, args.repnet_models.as_deref())?;
     let (model, config) = rpnn::load_model(&args.model)?;
+    let precision = Precision::parse(&args.precision)?;
+    let pass = precision.pass(&model)?;
     let bar = log.progress(0, "volumes");
     let data = Dataset::load(&args.data, args.materials.materials.as_deref(), &input, &mut |done, total| {
         bar.set_length(total as u64);
@@ -92,7 +101,7 @@ fn run(args: &Args) -> Result<()> {
     let mut volumes = Vec::new();
     for v in &data.volumes {
         let k = v.voxels.len();
-        let prediction = sources.predict(&model, &v.voxels.clone().collect::<Vec<_>>())?;
+        let prediction = sources.predict(pass.as_ref(), &v.voxels.clone().collect::<Vec<_>>())?;
         let truth = data.targets[v.voxels.start * CHANNELS..v.voxels.end * CHANNELS].to_vec();
         let stderr = match &v.stderr {
             Some(path) => Some(read_array_shaped::<f32>(path, &[Some(k), Some(CHANNELS)])?.data),
@@ -116,7 +125,7 @@ fn run(args: &Args) -> Result<()> {
         return Err(Error::invalid("the training sets hold no volumes"));
     }
     let report = json!({
-        "tool": "eval-rpnn", "model": args.model, "model_name": config.name, "sets": args.data,
+        "tool": "eval-rpnn", "model": args.model, "model_name": config.name, "precision": precision.name(), "sets": args.data,
         "stencil_source": input.describe(),
         "pooled": group_errors(Path::new("all volumes"), all_truth, all_prediction, all_stderr.as_deref())?,
         "volumes": volumes,

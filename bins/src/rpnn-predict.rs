@@ -1,9 +1,9 @@
 //! `rpnn-predict`: the m34 appearance network (Rittig et al. 2021) on stencils of query-stencils.
 
 use clap::{Parser, Subcommand};
-use printvol::log::{Log, run_tool};
+use printvol::log::{Log, run_tool_naming};
 use printvol::materials::CHANNELS;
-use printvol::rpnn::{self, M34, ModelConfig};
+use printvol::rpnn::{self, M34, ModelConfig, Precision};
 use printvol::stencil::{StencilReader, VALUES_PER_VOXEL};
 use printvol::{Error, Result, io::npy};
 use printvol_bins::{QuietArg, SeedArg};
@@ -36,6 +36,12 @@ struct Args {
     #[arg(long, value_name = "PREFIX")]
     stencils: Option<PathBuf>,
 
+    /// Arithmetic of the network: f32 (the reference, the same on every machine) or bf16 (the
+    /// encoder's and level block's products in bf16 on Intel AMX, about 5× faster; fails where the
+    /// CPU has no AMX).
+    #[arg(long, default_value = "f32", value_parser = ["f32", "bf16"])]
+    precision: String,
+
     #[command(flatten)]
     quiet: QuietArg,
 
@@ -64,7 +70,7 @@ const BLOCK: usize = 1024;
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    run_tool(|| match &args.command {
+    run_tool_naming(&[("precision", "--precision")], || match &args.command {
         Some(Command::Params) => {
             let model = M34::zeros();
             for (name, shape, _) in model.tensors() {
@@ -96,6 +102,8 @@ fn predict(args: &Args) -> Result<()> {
         (need(&args.model, "--model")?, need(&args.stencils, "--stencils")?, need(&args.output, "-o")?);
     let log = Log::new("rpnn-predict", args.quiet.quiet);
     let (model, config) = rpnn::load_model(&model_dir)?;
+    let precision = Precision::parse(&args.precision)?;
+    let pass = precision.pass(&model)?;
     if !config.trained {
         log.event(
             "warning",
@@ -121,7 +129,7 @@ fn predict(args: &Args) -> Result<()> {
         }
         let t = Instant::now();
         // (voxel, channel) rows of 2,916 floats map to (N, 3) outputs in the same order.
-        model.predict_into(&block, &mut appearance[done * CHANNELS..(done + count) * CHANNELS]);
+        pass.predict_into(&block, &mut appearance[done * CHANNELS..(done + count) * CHANNELS]);
         network_s += t.elapsed().as_secs_f64();
         done += count;
         bar.inc(count as u64);
@@ -132,7 +140,7 @@ fn predict(args: &Args) -> Result<()> {
     log.event(
         "predict",
         json!({"model": model_dir, "name": config.name, "trained": config.trained, "stencils": reader.path(), "n": n,
-               "evaluations": n * CHANNELS, "seconds": seconds, "network_s": network_s,
+               "evaluations": n * CHANNELS, "precision": precision.name(), "seconds": seconds, "network_s": network_s,
                "evaluations_per_s": (n * CHANNELS) as f64 / network_s.max(1e-9), "threads": rayon::current_num_threads(),
                "output": output}),
     );

@@ -16,7 +16,7 @@
 //! by a hash of (set seed, id) and the first round(fraction · volumes) (at least one when the
 //! fraction is positive and there are two or more volumes; never all) validate.
 
-use super::{INPUTS, M34};
+use super::{INPUTS, Predict};
 use crate::filters::pyramid::{Kernel, PyramidSettings, block_offset, build_pyramid, pyramid_shape};
 use crate::generate::training_set::{MANIFEST_FILE, TrainingManifest};
 use crate::io::npy::read_array_shaped;
@@ -424,7 +424,7 @@ impl<'a> SourceCache<'a> {
 
     /// The model's (non-negative) predictions of R, G, B at `voxels`, in their order; the
     /// sources are held window by window (consecutive voxels of one volume share one).
-    pub fn predict(&mut self, model: &M34, voxels: &[usize]) -> Result<Vec<f32>> {
+    pub fn predict(&mut self, model: &dyn Predict, voxels: &[usize]) -> Result<Vec<f32>> {
         let data = self.data;
         let mut out = vec![0f32; voxels.len() * CHANNELS];
         let mut volumes: Vec<usize> = voxels.iter().map(|&i| data.voxel_volume[i] as usize).collect();

@@ -30,6 +30,7 @@ pub use model_dir::{CONFIG_FILE, ModelConfig, WEIGHTS_FILE, load_model, save_mod
 use crate::nn::amx::{self, Aligned, GatherTable, PackedBf16, matmul_bf16};
 use crate::nn::{Dense, bias_relu, bias_residual_relu, column_sums, relu_backward};
 use crate::rng::Pcg32;
+use crate::{Error, Result};
 use crate::stencil::{CELLS, PATCH, VALUES_PER_CELL, VALUES_PER_CHANNEL};
 use rayon::prelude::*;
 
@@ -424,6 +425,67 @@ impl M34 {
             });
         }
         partial.iter().map(|(l, _)| l).sum::<f64>() / n as f64
+    }
+}
+
+/// An inference pass of m34: [`M34::predict_into`] in f32, or [`M34Bf16`] on Intel AMX.
+pub trait Predict: Sync {
+    /// Evaluates `x.len() / INPUTS` stencils into `y`.
+    fn predict_into(&self, x: &[f32], y: &mut [f32]);
+}
+
+impl Predict for M34 {
+    fn predict_into(&self, x: &[f32], y: &mut [f32]) {
+        M34::predict_into(self, x, y)
+    }
+}
+
+impl<T: Predict + ?Sized> Predict for &T {
+    fn predict_into(&self, x: &[f32], y: &mut [f32]) {
+        (**self).predict_into(x, y)
+    }
+}
+
+impl Predict for M34Bf16<'_> {
+    fn predict_into(&self, x: &[f32], y: &mut [f32]) {
+        M34Bf16::predict_into(self, x, y)
+    }
+}
+
+/// The arithmetic of inference. `F32` is the reference and gives the same outputs on every
+/// machine; `Bf16` rounds the inputs of the encoder's and the level block's products to bf16 and
+/// needs Intel AMX, so its outputs are those of this CPU family only.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Precision {
+    F32,
+    Bf16,
+}
+
+impl Precision {
+    pub fn parse(name: &str) -> Result<Precision> {
+        match name {
+            "f32" => Ok(Precision::F32),
+            "bf16" => Ok(Precision::Bf16),
+            other => Err(Error::setting("precision", format!("'{other}' is not a precision: give f32 or bf16"))),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Precision::F32 => "f32",
+            Precision::Bf16 => "bf16",
+        }
+    }
+
+    /// The inference pass of `model` at this precision; an error where bf16 has no AMX to run on.
+    pub fn pass(self, model: &M34) -> Result<Box<dyn Predict + '_>> {
+        match self {
+            Precision::F32 => Ok(Box::new(model)),
+            Precision::Bf16 => match M34Bf16::new(model) {
+                Some(pass) => Ok(Box::new(pass)),
+                None => Err(Error::setting("precision", "bf16 inference needs Intel AMX, which this CPU does not have")),
+            },
+        }
     }
 }
 
