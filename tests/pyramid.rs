@@ -42,7 +42,7 @@ fn coefficient_fields(volume: &Volume, channel: usize) -> [Vec<f64>; 2] {
 /// no matrices), then the border reset.
 fn brute_gauss(volume: &Volume, field: &[f64], sd: f64) -> Vec<f64> {
     let shape = volume.shape;
-    let k = gaussian_kernel(sd, 4.0);
+    let k = gaussian_kernel(sd, 4.0).unwrap();
     let r = (k.len() / 2) as i64;
     let strides = [shape[1] * shape[2], shape[2], 1];
     let mut current = field.to_vec();

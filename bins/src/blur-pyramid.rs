@@ -1,12 +1,13 @@
 //! blur-pyramid: the 9-level (σs, σa) pyramid of a volume, per colour channel.
 
 use clap::{Parser, ValueEnum};
+use printvol::Error;
 use printvol::filters::pyramid::{Kernel, PyramidSettings, PyramidSidecar, block_offset, build_pyramid, pyramid_shape};
 use printvol::io::{json::write_json, npy::NpyBlockWriter};
 use printvol::log::{Log, run_tool_naming};
 use printvol::materials::Materials;
 use printvol::volume::Volume;
-use printvol_bins::{MaterialsArg, QuietArg};
+use printvol_bins::{MaterialsArg, QuietArg, refuse_output_over_input};
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -49,7 +50,21 @@ fn main() -> std::process::ExitCode {
     run_tool_naming(&[("Gaussian truncation", "--truncate")], || {
         let log = Log::new("blur-pyramid", args.quiet.quiet);
         let materials = Materials::load_or_default(args.materials.materials.as_deref())?;
+        let settings_path = args.output.with_extension("json");
+        let volume_sidecar = args.volume.with_extension("json");
+        let mut inputs = vec![args.volume.as_path(), volume_sidecar.as_path()];
+        inputs.extend(args.materials.materials.as_deref());
+        refuse_output_over_input(&[&args.output, &settings_path], &inputs)?;
         let volume = Volume::load_checked(&args.volume, &materials)?;
+        if volume.material_voxels() == 0 {
+            return Err(Error::format(
+                &args.volume,
+                format!(
+                    "the volume is all air (shape (z, y, x) {:?}, no material voxel): its pyramid would be all zeros",
+                    volume.shape
+                ),
+            ));
+        }
         let kernel = match args.kernel {
             KernelArg::Gauss => Kernel::Gauss,
             KernelArg::Box => Kernel::Box,

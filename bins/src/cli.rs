@@ -36,3 +36,30 @@ pub struct SeedArg {
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub seed: u64,
 }
+
+/// Refuses `outputs` that are the same file as one of `inputs` (paths compared after
+/// canonicalising, an output that does not exist yet by its folder), so that a tool never
+/// overwrites what it reads. The error names both paths.
+pub fn refuse_output_over_input(outputs: &[&std::path::Path], inputs: &[&std::path::Path]) -> printvol::Result<()> {
+    fn canonical(path: &std::path::Path) -> Option<PathBuf> {
+        if let Ok(p) = std::fs::canonicalize(path) {
+            return Some(p);
+        }
+        let name = path.file_name()?;
+        let parent = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
+        Some(std::fs::canonicalize(parent).ok()?.join(name))
+    }
+    for output in outputs {
+        let Some(out) = canonical(output) else { continue };
+        for input in inputs {
+            if canonical(input).is_some_and(|i| i == out) {
+                return Err(printvol::Error::invalid(format!(
+                    "the output {} is the input {}: refusing to overwrite an input",
+                    output.display(),
+                    input.display()
+                )));
+            }
+        }
+    }
+    Ok(())
+}

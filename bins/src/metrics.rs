@@ -4,7 +4,7 @@ use clap::Parser;
 use printvol::io::json::write_json;
 use printvol::log::run_tool_naming;
 use printvol::metrics::{Options, compare_files};
-use printvol_bins::QuietArg;
+use printvol_bins::{QuietArg, refuse_output_over_input};
 use std::path::PathBuf;
 
 /// Compares two results of one shape and prints a markdown table (and JSON).
@@ -46,6 +46,9 @@ const FLAGS: &[(&str, &str)] = &[("PSNR range", "--range")];
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
     run_tool_naming(FLAGS, || {
+        if let Some(json) = &args.json {
+            refuse_output_over_input(&[json], &[&args.reference, &args.prediction])?;
+        }
         let options = Options { range: args.range, exclude_empty: args.exclude_empty };
         let report = compare_files(&args.reference, &args.prediction, &options)?;
         let record = report.to_record();

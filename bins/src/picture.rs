@@ -6,7 +6,7 @@ use printvol::log::run_tool_naming;
 use printvol::picture::charts::{self, FieldSelection};
 use printvol::picture::figures::{self, CompareOptions, Labelled};
 use printvol::picture::view::{self, Side};
-use printvol_bins::QuietArg;
+use printvol_bins::{QuietArg, refuse_output_over_input};
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -210,9 +210,42 @@ const FLAGS: &[(&str, &str)] = &[
     ("pixel size", "--pixel-mm"),
 ];
 
+impl Command {
+    /// The output and every input file of the command.
+    fn files(&self) -> (PathBuf, Vec<PathBuf>) {
+        let labelled = |c: &String| c.rsplit_once('=').map(|(_, p)| PathBuf::from(p));
+        match self {
+            Command::Surface { values, positions, shape_like, output, .. } => {
+                (output.clone(), vec![values.clone(), positions.clone(), shape_like.clone()])
+            }
+            Command::Slice { volume, pyramid, shape_like, output, .. } => {
+                (output.clone(), [volume, pyramid, shape_like].into_iter().flatten().cloned().collect())
+            }
+            Command::Scatter { target, prediction, output, .. } => {
+                (output.clone(), vec![target.clone(), prediction.clone()])
+            }
+            Command::Curves { log, output, .. } => (output.clone(), vec![log.clone()]),
+            Command::Panel { image, output, .. } => (output.clone(), image.clone()),
+            Command::Compare { positions, shape_like, reference, config, output, .. } => {
+                let mut inputs = vec![positions.clone(), shape_like.clone()];
+                inputs.extend(reference.iter().chain(config).filter_map(labelled));
+                (output.clone(), inputs)
+            }
+            Command::Sides { positions, shape_like, config, output, .. } => {
+                let mut inputs = vec![positions.clone(), shape_like.clone()];
+                inputs.extend(config.iter().filter_map(labelled));
+                (output.clone(), inputs)
+            }
+        }
+    }
+}
+
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
     run_tool_naming(FLAGS, || {
+        let (output, inputs) = args.command.files();
+        let inputs: Vec<&std::path::Path> = inputs.iter().map(PathBuf::as_path).collect();
+        refuse_output_over_input(&[&output], &inputs)?;
         let (image, output) = match args.command {
             Command::Surface { values, positions, shape_like, axis, pixel_mm, output } => {
                 (view::surface(&values, &positions, &shape_like, axis, pixel_mm)?, output)

@@ -7,7 +7,7 @@ use printvol::repnet::RepnetStencils;
 use printvol::stencil::{self, BoxStencils, GaussStencils, StencilFiles, StencilSource};
 use printvol::volume::Volume;
 use printvol::{Error, Result};
-use printvol_bins::{MaterialsArg, QuietArg};
+use printvol_bins::{MaterialsArg, QuietArg, refuse_output_over_input};
 use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -86,6 +86,11 @@ fn run(args: &Args) -> Result<()> {
     if args.source == Source::Box && args.pyramid.is_some() {
         return Err(Error::invalid("--pyramid is only used by --source gauss"));
     }
+    let files = StencilFiles::new(&args.output);
+    let mut inputs = vec![args.volume.as_path(), args.positions.as_path()];
+    inputs.extend(args.pyramid.as_deref());
+    inputs.extend(args.materials.materials.as_deref());
+    refuse_output_over_input(&[&files.stencils, &files.positions, &files.out_shape], &inputs)?;
     let materials = Materials::load_or_default(args.materials.materials.as_deref())?;
     let volume = Volume::load_checked(&args.volume, &materials)?;
     let positions = stencil::read_positions(&args.positions, volume.shape)?;

@@ -2,10 +2,11 @@
 
 use clap::Parser;
 use printvol::Error;
-use printvol::log::{Log, run_tool};
+use printvol::log::{Log, run_tool_naming};
+use printvol::materials::Materials;
 use printvol::surface::{self, Face, FaceSet, Method, Options};
 use printvol::volume::Volume;
-use printvol_bins::QuietArg;
+use printvol_bins::{MaterialsArg, QuietArg, refuse_output_over_input};
 use serde_json::{Map, json};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -44,6 +45,9 @@ struct Args {
     normal_sigma_mm: f64,
 
     #[command(flatten)]
+    materials: MaterialsArg,
+
+    #[command(flatten)]
     quiet: QuietArg,
 
     /// Output folder (created if missing).
@@ -53,9 +57,14 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    run_tool(|| {
+    run_tool_naming(&[("normal smoothing SD", "--normal-sigma-mm")], || {
         let log = Log::new("surface-voxels", args.quiet.quiet);
-        let volume = Volume::load(&args.volume)?;
+        let files = [surface::POSITIONS_FILE, surface::FACES_FILE, surface::NORMALS_FILE].map(|f| args.output.join(f));
+        let mut inputs = vec![args.volume.as_path()];
+        inputs.extend(args.materials.materials.as_deref());
+        refuse_output_over_input(&[&args.output, &files[0], &files[1], &files[2]], &inputs)?;
+        let materials = Materials::load_or_default(args.materials.materials.as_deref())?;
+        let volume = Volume::load_checked(&args.volume, &materials)?;
         let options = Options { method: args.method, faces: args.faces, normal_sigma_mm: args.normal_sigma_mm };
         let start = Instant::now();
         let found = surface::find(&volume, &options)?;

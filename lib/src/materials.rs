@@ -146,6 +146,35 @@ impl Materials {
     }
 }
 
+impl Materials {
+    /// [`Self::check_labels`] with each label's voxel count (`counts[label]`), which the error
+    /// gives for every label that has no material.
+    pub fn check_label_counts(&self, counts: &[u64; 256], path: &Path) -> Result<()> {
+        let missing: Vec<u8> = (0..=255u8)
+            .filter(|&l| counts[l as usize] > 0 && self.get(l).is_none() && l != AIR && l != TRANSPARENT)
+            .collect();
+        if missing.is_empty() {
+            return Ok(());
+        }
+        let known: Vec<String> = self.list().map(|m| m.label.to_string()).collect();
+        let each: Vec<String> = missing
+            .iter()
+            .map(|&l| {
+                let n = counts[l as usize];
+                format!("label {l}: {n} voxel{}", if n == 1 { "" } else { "s" })
+            })
+            .collect();
+        Err(Error::format(
+            path,
+            format!(
+                "labels {missing:?} are not in the materials file ({}; it has labels {})",
+                each.join(", "),
+                known.join(", ")
+            ),
+        ))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -177,6 +206,27 @@ mod tests {
         present[5] = true;
         let err = m.check_labels(&present, Path::new("vol.npy")).unwrap_err().to_string();
         assert!(err.contains("vol.npy") && err.contains("[2]"), "{err}");
+    }
+
+    #[test]
+    fn missing_label_is_named_with_its_count() {
+        let m = Materials::thesis_table();
+        let mut counts = [0u64; 256];
+        counts[4] = 10;
+        counts[7] = 3;
+        counts[200] = 1;
+        let err = m.check_label_counts(&counts, Path::new("vol.gz")).unwrap_err().to_string();
+        assert!(
+            err.contains("vol.gz")
+                && err.contains("labels [7, 200]")
+                && err.contains("label 7: 3 voxels")
+                && err.contains("label 200: 1 voxel"),
+            "{err}"
+        );
+        counts[7] = 0;
+        counts[200] = 0;
+        counts[5] = 2;
+        assert!(m.check_label_counts(&counts, Path::new("vol.gz")).is_ok());
     }
 
     #[test]

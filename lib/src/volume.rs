@@ -9,6 +9,12 @@ use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// The smallest voxel edge a loaded volume may have, in mm (1 nm): far below any printer's, so
+/// only a corrupt header or sidecar gives less.
+pub const MIN_VOXEL_MM: f64 = 1e-6;
+/// The largest voxel edge a loaded volume may have, in mm (1 m).
+pub const MAX_VOXEL_MM: f64 = 1e3;
+
 /// Printer voxel size of a Stratasys J750-class printer, (x, y, z) in mm (docs/pipeline.md §1).
 pub const PRINTER_VOXEL_MM_XYZ: [f64; 3] = [25.4 / 600.0, 25.4 / 300.0, 0.027];
 
@@ -119,7 +125,28 @@ impl Volume {
 
     /// Loads a volume by its extension: `*.gz` (discrete volume), `*.npy` with its sidecar, or `*.vdb`
     /// (a label or float grid, read through vdb-rs).
+    ///
+    /// Every voxel edge must lie in [`MIN_VOXEL_MM`]..=[`MAX_VOXEL_MM`] and the bounding box must be
+    /// finite; anything else is an error naming the file (the sidecar for `.npy`).
     pub fn load(path: &Path) -> Result<Self> {
+        let volume = Self::load_unchecked_geometry(path)?;
+        let voxel = volume.voxel_size_xyz();
+        let finite_box = volume.bbox_min_xyz.iter().chain(&volume.bbox_max_xyz).all(|v| v.is_finite());
+        if !finite_box || voxel.iter().any(|v| !(MIN_VOXEL_MM..=MAX_VOXEL_MM).contains(v)) {
+            let named = if extension_of(path) == "npy" { sidecar_path(path) } else { path.to_path_buf() };
+            return Err(Error::format(
+                named,
+                format!(
+                    "implausible voxel size (x, y, z) {voxel:?} mm (bounding box {:?} to {:?} mm): \
+                     each edge must be between {MIN_VOXEL_MM:e} and {MAX_VOXEL_MM:e} mm",
+                    volume.bbox_min_xyz, volume.bbox_max_xyz
+                ),
+            ));
+        }
+        Ok(volume)
+    }
+
+    fn load_unchecked_geometry(path: &Path) -> Result<Self> {
         match extension_of(path).as_str() {
             "gz" => discrete::read_discrete_volume(path).map(|(header, labels)| Self::from_discrete(header, labels)),
             "npy" => load_npy(path),
@@ -133,10 +160,20 @@ impl Volume {
         }
     }
 
-    /// Loads a volume and checks that every label it holds has a material.
+    /// How many voxels hold each label.
+    pub fn label_counts(&self) -> [u64; 256] {
+        let mut counts = [0u64; 256];
+        for &l in &self.labels {
+            counts[l as usize] += 1;
+        }
+        counts
+    }
+
+    /// Loads a volume and checks that every label it holds has a material: an unknown label is an
+    /// error naming the file, the label and how many voxels hold it.
     pub fn load_checked(path: &Path, materials: &Materials) -> Result<Self> {
         let volume = Self::load(path)?;
-        materials.check_labels(&volume.labels_present(), path)?;
+        materials.check_label_counts(&volume.label_counts(), path)?;
         Ok(volume)
     }
 

@@ -150,7 +150,24 @@ pub fn build_pyramid(
         return Err(Error::invalid("cannot build a pyramid of an empty volume"));
     }
     if !(settings.truncate > 0.0 && settings.truncate.is_finite()) {
-        return Err(Error::setting("Gaussian truncation", format!("must be a positive number of SDs, got {}", settings.truncate)));
+        return Err(Error::setting(
+            "Gaussian truncation",
+            format!("must be a positive number of SDs, got {}", settings.truncate),
+        ));
+    }
+    if settings.kernel == Kernel::Gauss {
+        // The widest level decides whether every kernel can be built.
+        let sd = gaussian_sd(LEVELS - 1);
+        crate::filters::separable::gaussian_radius(sd, settings.truncate).map_err(|_| {
+            Error::setting(
+                "Gaussian truncation",
+                format!(
+                    "{} SDs of the widest level ({sd} voxels) give a kernel radius over the limit of {} voxels",
+                    settings.truncate,
+                    crate::filters::separable::MAX_KERNEL_RADIUS
+                ),
+            )
+        })?;
     }
     let basis = Basis::for_volume(volume, materials, settings.kernel == Kernel::Box);
     let n = volume.len();
@@ -171,9 +188,10 @@ pub fn build_pyramid(
             Some(sums) => accumulate_box_level(volume, sums, &basis, box_size(level), &mut outputs),
             None => {
                 let sd = gaussian_sd(level);
-                let ops: [AxisOperator; 3] = std::array::from_fn(|a| {
+                let [oz, oy, ox] = std::array::from_fn(|a| {
                     AxisOperator::gaussian(volume.shape[a], sd, settings.truncate, Boundary::Nearest)
                 });
+                let ops = [oz?, oy?, ox?];
                 for (f, field) in fields.iter().enumerate() {
                     blurred.clone_from(field);
                     if sd > 0.0 {

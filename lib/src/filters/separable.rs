@@ -6,7 +6,13 @@
 //! one much wider than the axis, and costs at most n multiply-adds per voxel. The matrix is banded
 //! for narrow kernels, so it is applied in row blocks that skip the zeros.
 
+use crate::{Error, Result};
 use rayon::prelude::*;
+
+/// The widest Gaussian kernel built: a radius of 2²⁰ voxels (a kernel of 16 MiB of f64). Far
+/// wider than any axis a volume can have within the allocation limit's few GiB per field, so it
+/// refuses only SDs or truncations that are mistakes (an SD of 10⁹ voxels, `--truncate 1e9`).
+pub const MAX_KERNEL_RADIUS: usize = 1 << 20;
 
 /// What a filter sees outside the field.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -27,35 +33,86 @@ pub struct AxisOperator {
     blocks: Vec<(usize, usize, usize, usize)>,
 }
 
-/// Radius of scipy's truncated Gaussian kernel: `int(truncate · σ + 0.5)`.
-pub fn gaussian_radius(sigma: f64, truncate: f64) -> usize {
-    (truncate * sigma + 0.5).floor() as usize
+/// Radius of scipy's truncated Gaussian kernel: `int(truncate · σ + 0.5)`, or an error (naming
+/// the setting "Gaussian kernel") where σ or `truncate` is not a finite number ≥ 0 (σ) or > 0
+/// (`truncate`), or the radius exceeds [`MAX_KERNEL_RADIUS`].
+pub fn gaussian_radius(sigma: f64, truncate: f64) -> Result<usize> {
+    if !(sigma.is_finite() && sigma >= 0.0) {
+        return Err(Error::setting(
+            "Gaussian kernel",
+            format!("the SD must be a finite number of voxels ≥ 0, got {sigma}"),
+        ));
+    }
+    if !(truncate.is_finite() && truncate > 0.0) {
+        return Err(Error::setting(
+            "Gaussian kernel",
+            format!("the truncation must be a positive number of SDs, got {truncate}"),
+        ));
+    }
+    let radius = (truncate * sigma + 0.5).floor();
+    if !(radius <= MAX_KERNEL_RADIUS as f64) {
+        return Err(Error::setting(
+            "Gaussian kernel",
+            format!(
+                "an SD of {sigma} voxels cut at {truncate} SDs needs a kernel radius of {radius:.3e} voxels, \
+                 more than the limit of {MAX_KERNEL_RADIUS} voxels"
+            ),
+        ));
+    }
+    Ok(radius as usize)
 }
 
 /// The sampled Gaussian of SD `sigma`, truncated at `truncate · σ`, normalised to sum 1
-/// (the kernel of `scipy.ndimage.gaussian_filter`). Index `radius` is the centre.
-pub fn gaussian_kernel(sigma: f64, truncate: f64) -> Vec<f64> {
-    if sigma <= 0.0 {
-        return vec![1.0];
+/// (the kernel of `scipy.ndimage.gaussian_filter`). Index `radius` is the centre. Errors as
+/// [`gaussian_radius`].
+pub fn gaussian_kernel(sigma: f64, truncate: f64) -> Result<Vec<f64>> {
+    let radius = gaussian_radius(sigma, truncate)? as i64;
+    if radius == 0 {
+        return Ok(vec![1.0]);
     }
-    let radius = gaussian_radius(sigma, truncate) as i64;
     let weights: Vec<f64> = (-radius..=radius).map(|j| (-0.5 * (j * j) as f64 / (sigma * sigma)).exp()).collect();
     let sum: f64 = weights.iter().sum();
-    weights.iter().map(|w| w / sum).collect()
+    Ok(weights.iter().map(|w| w / sum).collect())
 }
 
 /// The derivative of [`gaussian_kernel`] with respect to position (per voxel), for gradients:
-/// convolving with it gives d/dx of the blurred field.
-pub fn gaussian_derivative_kernel(sigma: f64, truncate: f64) -> Vec<f64> {
-    assert!(sigma > 0.0, "a derivative kernel needs σ > 0");
-    let g = gaussian_kernel(sigma, truncate);
+/// convolving with it gives d/dx of the blurred field. Needs σ > 0.
+pub fn gaussian_derivative_kernel(sigma: f64, truncate: f64) -> Result<Vec<f64>> {
+    if !(sigma > 0.0) {
+        return Err(Error::setting("Gaussian kernel", format!("a derivative kernel needs an SD > 0, got {sigma}")));
+    }
+    let g = gaussian_kernel(sigma, truncate)?;
     let radius = (g.len() / 2) as i64;
+    if radius == 0 {
+        return Err(Error::setting(
+            "Gaussian kernel",
+            format!("an SD of {sigma} voxels cut at {truncate} SDs is too narrow for a derivative (radius 0)"),
+        ));
+    }
     // out[i] = Σ_j w[j] in[i + j] is a correlation; d/di of Σ_t G(t) in(i − t) correlates with −G'(j)
     // at offset +j, and −G'(j) = (j/σ²)·G(j).
     // Normalised by Σ j²·G(j) instead of σ² so that a linear ramp is differentiated exactly
     // despite sampling and truncation.
     let second_moment: f64 = g.iter().enumerate().map(|(idx, w)| ((idx as i64 - radius) as f64).powi(2) * w).sum();
-    g.iter().enumerate().map(|(idx, w)| (idx as i64 - radius) as f64 * w / second_moment).collect()
+    Ok(g.iter().enumerate().map(|(idx, w)| (idx as i64 - radius) as f64 * w / second_moment).collect())
+}
+
+/// The kernel restricted to the offsets an axis of `n` voxels can see, −(n − 1)..=(n − 1): with
+/// `Nearest` every weight further out lands on the edge voxel as the one at ±(n − 1) does, so
+/// it is added to that one; with `Zero` it never lands inside and is dropped. The operator is
+/// the same; building it costs n · (2n − 1) instead of n · kernel length.
+fn fold_kernel(n: usize, kernel: &[f64], boundary: Boundary) -> std::borrow::Cow<'_, [f64]> {
+    let r = kernel.len() / 2;
+    if r < n {
+        return std::borrow::Cow::Borrowed(kernel);
+    }
+    let keep = n - 1;
+    let mut folded = kernel[r - keep..=r + keep].to_vec();
+    if boundary == Boundary::Nearest {
+        folded[0] += kernel[..r - keep].iter().sum::<f64>();
+        folded[2 * keep] += kernel[r + keep + 1..].iter().sum::<f64>();
+    }
+    std::borrow::Cow::Owned(folded)
 }
 
 impl AxisOperator {
@@ -66,6 +123,7 @@ impl AxisOperator {
     /// The correlation `out[i] = Σ_j kernel[j] · in[i + j − r]` (r = kernel.len() / 2) with `boundary`.
     pub fn from_correlation(n: usize, kernel: &[f64], boundary: Boundary) -> Self {
         assert!(n > 0 && kernel.len() % 2 == 1, "axis must be non-empty and the kernel of odd length");
+        let kernel = &*fold_kernel(n, kernel, boundary);
         let r = (kernel.len() / 2) as i64;
         let mut matrix = vec![0.0; n * n];
         for i in 0..n {
@@ -94,9 +152,9 @@ impl AxisOperator {
         AxisOperator { n, matrix, blocks }
     }
 
-    /// Gaussian blur of SD `sigma` voxels (identity for σ = 0).
-    pub fn gaussian(n: usize, sigma: f64, truncate: f64, boundary: Boundary) -> Self {
-        Self::from_correlation(n, &gaussian_kernel(sigma, truncate), boundary)
+    /// Gaussian blur of SD `sigma` voxels (identity for σ = 0); errors as [`gaussian_radius`].
+    pub fn gaussian(n: usize, sigma: f64, truncate: f64, boundary: Boundary) -> Result<Self> {
+        Ok(Self::from_correlation(n, &gaussian_kernel(sigma, truncate)?, boundary))
     }
 
     pub fn len(&self) -> usize {
@@ -260,7 +318,7 @@ mod tests {
         let field: Vec<f64> = (0..7 * 5 * 9).map(|i| ((i * 37 % 11) as f64).sin()).collect();
         for sigma in [0.0, 1.0, 3.0, 40.0] {
             for boundary in [Boundary::Nearest, Boundary::Zero] {
-                let kernel = gaussian_kernel(sigma, 4.0);
+                let kernel = gaussian_kernel(sigma, 4.0).unwrap();
                 for axis in 0..3 {
                     let op = AxisOperator::from_correlation(shape[axis], &kernel, boundary);
                     let mut out = vec![0.0; field.len()];
@@ -284,7 +342,7 @@ mod tests {
 
     #[test]
     fn nearest_rows_sum_to_one() {
-        let op = AxisOperator::gaussian(59, 128.0, 4.0, Boundary::Nearest);
+        let op = AxisOperator::gaussian(59, 128.0, 4.0, Boundary::Nearest).unwrap();
         for i in 0..59 {
             let s: f64 = (0..59).map(|k| op.weight(i, k)).sum();
             assert!((s - 1.0).abs() < 1e-12);
@@ -293,9 +351,41 @@ mod tests {
 
     #[test]
     fn derivative_kernel_differentiates_a_ramp() {
-        let k = gaussian_derivative_kernel(2.0, 4.0);
+        let k = gaussian_derivative_kernel(2.0, 4.0).unwrap();
         let line: Vec<f64> = (0..40).map(|i| 3.0 * i as f64).collect();
         let d = direct(&line, &k, Boundary::Zero);
         assert!((d[20] - 3.0).abs() < 1e-12, "{}", d[20]);
+    }
+
+    #[test]
+    fn folding_a_kernel_wider_than_the_axis_changes_nothing() {
+        let line: Vec<f64> = (0..6).map(|i| ((i * 7 % 5) as f64).cos()).collect();
+        let kernel = gaussian_kernel(30.0, 4.0).unwrap();
+        for boundary in [Boundary::Nearest, Boundary::Zero] {
+            let op = AxisOperator::from_correlation(6, &kernel, boundary);
+            let mut out = vec![0.0; 6];
+            apply_axis(&line, &mut out, [1, 1, 6], 2, &op);
+            let want = direct(&line, &kernel, boundary);
+            for i in 0..6 {
+                assert!((out[i] - want[i]).abs() < 1e-12, "{boundary:?} {i}: {} vs {}", out[i], want[i]);
+            }
+        }
+    }
+
+    #[test]
+    fn absurd_kernels_are_errors_not_panics() {
+        for (sigma, truncate, needle) in [
+            (1e303, 4.0, "more than the limit"),
+            (1.0, 1e9 * 1e9, "more than the limit"),
+            (f64::NAN, 4.0, "SD"),
+            (-1.0, 4.0, "SD"),
+            (1.0, f64::NAN, "truncation"),
+            (1.0, 0.0, "truncation"),
+        ] {
+            let err = gaussian_kernel(sigma, truncate).unwrap_err().to_string();
+            assert!(err.contains("Gaussian kernel") && err.contains(needle), "σ {sigma} t {truncate}: {err}");
+        }
+        assert!(gaussian_derivative_kernel(0.0, 4.0).is_err());
+        assert_eq!(gaussian_kernel(0.0, 4.0).unwrap(), vec![1.0]);
     }
 }

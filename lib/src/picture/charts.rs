@@ -9,7 +9,6 @@ use crate::io::json::read_json;
 use crate::io::png::Rgb8;
 use crate::metrics::input::load_pair;
 use crate::metrics::layout::{COEFFICIENT_NAMES, Kind, Layout};
-use crate::volume::Volume;
 use crate::{Error, Result};
 use std::path::Path;
 
@@ -52,7 +51,7 @@ pub struct FieldSelection {
 /// pyramid's JSON settings (`voxel_size_mm_xyz`, as blur-pyramid writes them), else cubic.
 fn pyramid_voxel_size(pyramid: &Path, shape_like: Option<&Path>, shape: [usize; 3]) -> Result<[f64; 3]> {
     if let Some(path) = shape_like {
-        let volume = Volume::load(path)?;
+        let volume = super::view::load_volume(path)?;
         if volume.shape != shape {
             return Err(Error::format(
                 path,
@@ -84,6 +83,23 @@ pub fn pyramid_slice(path: &Path, shape_like: Option<&Path>, sel: &FieldSelectio
         ));
     }
     let shape = [array.shape[2], array.shape[3], array.shape[4]];
+    let bad = array.data.iter().filter(|v| !v.is_finite()).count();
+    if let Some(first) = array.data.iter().position(|v| !v.is_finite()) {
+        let mut rest = first;
+        let mut index = [0usize; 6];
+        for a in (0..6).rev() {
+            index[a] = rest % array.shape[a];
+            rest /= array.shape[a];
+        }
+        return Err(Error::format(
+            path,
+            format!(
+                "{bad} non-finite values (NaN or infinite) in the pyramid; the first, {}, at element {first} \
+                 = (channel, level, z, y, x, coefficient) {index:?}",
+                array.data[first]
+            ),
+        ));
+    }
     check_selection(path, &layout, sel.channel, Some(sel.level))?;
     check_index(path, shape, sel.axis, sel.index)?;
     let field: Vec<f32> = (0..layout.inner)
@@ -103,7 +119,7 @@ pub fn pyramid_slice(path: &Path, shape_like: Option<&Path>, sel: &FieldSelectio
     }
     let projection = Projection::slice(sel.axis);
     let voxel_mm = voxel_size_along(&projection, pyramid_voxel_size(path, shape_like, shape)?);
-    let picture = to_square_pixels(&native, voxel_mm, check_pixel_mm(sel.pixel_mm, voxel_mm)?);
+    let picture = to_square_pixels(&native, voxel_mm, check_pixel_mm(sel.pixel_mm, voxel_mm, (w, h))?);
 
     let symbol = ["σs", "σa"][sel.coefficient];
     let title = format!(

@@ -132,12 +132,37 @@ pub fn default_pixel_mm(voxel_mm: (f64, f64)) -> f64 {
     voxel_mm.0.min(voxel_mm.1)
 }
 
-pub(crate) fn check_pixel_mm(pixel_mm: Option<f64>, voxel_mm: (f64, f64)) -> Result<f64> {
-    match pixel_mm {
-        None => Ok(default_pixel_mm(voxel_mm)),
-        Some(p) if p.is_finite() && p > 0.0 => Ok(p),
-        Some(p) => Err(Error::setting("pixel size", format!("must be a positive number of mm, got {p}"))),
+/// The longest side a picture may have, in pixels: a finer `--pixel-mm` is refused, not drawn.
+pub const MAX_PICTURE_SIDE: usize = 16384;
+
+/// The pixel size for a view of `native` (width, height) voxels of `voxel_mm`: `pixel_mm` or the
+/// default; an error (the setting "pixel size") where it is not a positive number or would make
+/// the picture longer than [`MAX_PICTURE_SIDE`] on a side.
+pub(crate) fn check_pixel_mm(pixel_mm: Option<f64>, voxel_mm: (f64, f64), native: (usize, usize)) -> Result<f64> {
+    let p = match pixel_mm {
+        None => default_pixel_mm(voxel_mm),
+        Some(p) if p.is_finite() && p > 0.0 => p,
+        Some(p) => return Err(Error::setting("pixel size", format!("must be a positive number of mm, got {p}"))),
+    };
+    let width = (native.0 as f64 * voxel_mm.0 / p).round();
+    let height = (native.1 as f64 * voxel_mm.1 / p).round();
+    if !(width <= MAX_PICTURE_SIDE as f64 && height <= MAX_PICTURE_SIDE as f64) {
+        return Err(Error::setting(
+            "pixel size",
+            format!(
+                "{p} mm makes a picture of {width:.0} × {height:.0} pixels, more than {MAX_PICTURE_SIDE} on a side; \
+                 use a larger pixel size"
+            ),
+        ));
     }
+    Ok(p)
+}
+
+/// Loads a volume for a picture: its labels must be printer materials (thesis Table 3.1, labels
+/// 0–6), the colours a picture knows; an unknown label is an error naming the file, the label and
+/// its count.
+pub fn load_volume(path: &Path) -> Result<Volume> {
+    Volume::load_checked(path, &crate::materials::Materials::thesis_table())
 }
 
 /// Surface voxels and the volume they index, loaded once for any number of views.
@@ -155,7 +180,7 @@ impl SurfaceVoxels {
     /// Reads `positions_path` ((N, 3) int32, z y x) and the shape and voxel size of the volume at
     /// `volume_path`; a position outside the volume is an error naming the positions file.
     pub fn load(positions_path: &Path, volume_path: &Path) -> Result<SurfaceVoxels> {
-        let volume = Volume::load(volume_path)?;
+        let volume = load_volume(volume_path)?;
         let shape = volume.shape;
         Ok(SurfaceVoxels {
             positions: Positions::read(positions_path, Some(shape))?.indices(),
@@ -240,7 +265,11 @@ impl SurfaceView {
     /// [`paint`](Self::paint), resampled to square pixels of `pixel_mm` (default the finer
     /// in-plane voxel size).
     pub fn picture(&self, pixel_mm: Option<f64>, colour: impl Fn(usize) -> [u8; 3]) -> Result<Rgb8> {
-        Ok(to_square_pixels(&self.paint(colour), self.voxel_mm, check_pixel_mm(pixel_mm, self.voxel_mm)?))
+        Ok(to_square_pixels(
+            &self.paint(colour),
+            self.voxel_mm,
+            check_pixel_mm(pixel_mm, self.voxel_mm, (self.width, self.height))?,
+        ))
     }
 }
 
@@ -280,7 +309,7 @@ pub(crate) fn check_index(path: &Path, shape: [usize; 3], axis: usize, index: us
 
 /// A cut through a label volume, each material in its own colour (thesis Figs. 5.6–5.9).
 pub fn volume_slice(volume_path: &Path, axis: usize, index: usize, pixel_mm: Option<f64>) -> Result<Rgb8> {
-    let volume = Volume::load(volume_path)?;
+    let volume = load_volume(volume_path)?;
     check_index(volume_path, volume.shape, axis, index)?;
     let projection = Projection::slice(axis);
     let (w, h) = projection.size(volume.shape);
@@ -299,7 +328,7 @@ pub fn volume_slice(volume_path: &Path, axis: usize, index: usize, pixel_mm: Opt
         }
     }
     let voxel_mm = voxel_size_along(&projection, volume.voxel_size_zyx());
-    Ok(to_square_pixels(&native, voxel_mm, check_pixel_mm(pixel_mm, voxel_mm)?))
+    Ok(to_square_pixels(&native, voxel_mm, check_pixel_mm(pixel_mm, voxel_mm, (w, h))?))
 }
 
 /// One (z, y, x) field cut along `axis` at `index`: the values in picture order (row-major,

@@ -24,14 +24,23 @@ pub fn image_data(path: &Path, levels: &[f64]) -> Result<GridData> {
     if levels.is_empty() || levels.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
         return Err(Error::setting("levels", "must be SDs in pixels, each ≥ 0"));
     }
+    for &sd in levels {
+        crate::filters::separable::gaussian_radius(sd, TRUNCATE).map_err(|e| {
+            let why = match e {
+                Error::Setting { message, .. } => message,
+                other => other.to_string(),
+            };
+            Error::setting("levels", format!("level SD {sd} pixels: {why}"))
+        })?;
+    }
     let (h, w, pixels) = read_image(path)?;
     let cells = h * w;
     let mut values = vec![0.0f32; levels.len() * cells * 3];
     for (l, &sd) in levels.iter().enumerate() {
         let ops = [
             AxisOperator::identity(1),
-            AxisOperator::gaussian(h, sd, TRUNCATE, Boundary::Nearest),
-            AxisOperator::gaussian(w, sd, TRUNCATE, Boundary::Nearest),
+            AxisOperator::gaussian(h, sd, TRUNCATE, Boundary::Nearest)?,
+            AxisOperator::gaussian(w, sd, TRUNCATE, Boundary::Nearest)?,
         ];
         for c in 0..3 {
             let mut field: Vec<f64> = (0..cells).map(|i| pixels[i * 3 + c] as f64).collect();

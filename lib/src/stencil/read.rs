@@ -17,8 +17,8 @@ pub struct StencilReader {
 }
 
 impl StencilReader {
-    /// Opens `PREFIX_stencils.npy`: float32 (N ≥ 1, 3, 9, 9, 3, 6, 2), C order. When
-    /// `PREFIX_positions.npy` exists it must have the same N.
+    /// Opens `PREFIX_stencils.npy`: float32 (N ≥ 1, 3, 9, 9, 3, 6, 2), C order, with its companion
+    /// `PREFIX_positions.npy`, which must exist and have the same N.
     pub fn open(prefix: &Path) -> Result<Self> {
         let files = StencilFiles::new(prefix);
         let path = files.stencils;
@@ -44,14 +44,21 @@ impl StencilReader {
                 format!("wrong shape: expected (N ≥ 1, 3, 9, 9, 3, 6, 2) stencils, found {shape:?}"),
             ));
         }
-        if files.positions.exists() {
-            let positions = Positions::read(&files.positions, None)?;
-            if positions.len() != n {
-                return Err(Error::format(
-                    &files.positions,
-                    format!("{} positions for {n} stencils in {}", positions.len(), path.display()),
-                ));
-            }
+        if !files.positions.exists() {
+            return Err(Error::format(
+                &files.positions,
+                format!(
+                    "missing: the positions of the {n} stencils in {} (query-stencils writes both)",
+                    path.display()
+                ),
+            ));
+        }
+        let positions = Positions::read(&files.positions, None)?;
+        if positions.len() != n {
+            return Err(Error::format(
+                &files.positions,
+                format!("{} positions for {n} stencils in {}", positions.len(), path.display()),
+            ));
         }
         Ok(StencilReader { path, reader: npy.into_inner(), voxels: n, done: 0, bytes: Vec::new() })
     }

@@ -21,13 +21,13 @@ mod normals;
 mod positions;
 
 pub use exterior::{exposed_by_flood, exposed_by_raymarch, exterior_air};
-pub use normals::{TRUNCATE, outward_normals};
+pub use normals::{TRUNCATE, check_sigma, outward_normals};
 pub use positions::Positions;
 
+use crate::Result;
 use crate::io::npy;
 use crate::materials::AIR;
 use crate::volume::Volume;
-use crate::{Error, Result};
 use std::fmt;
 use std::path::Path;
 use std::str::FromStr;
@@ -187,15 +187,13 @@ pub struct Surface {
 /// Finds the surface voxels of `volume`, their exposed faces and normals.
 pub fn find(volume: &Volume, options: &Options) -> Result<Surface> {
     let sigma = options.normal_sigma_mm;
-    if !(sigma.is_finite() && sigma > 0.0) {
-        return Err(Error::invalid(format!("normal smoothing SD must be a positive number of mm, got {sigma}")));
-    }
+    normals::check_sigma(volume, sigma)?;
     let masks = match options.method {
         Method::Flood => exposed_by_flood(volume, options.faces),
         Method::Raymarch => exposed_by_raymarch(volume, options.faces),
     };
     let (positions, faces) = collect_surface(volume, &masks);
-    let normals = outward_normals(volume, &positions, &faces, sigma);
+    let normals = outward_normals(volume, &positions, &faces, sigma)?;
     Ok(Surface { positions, faces, normals })
 }
 

@@ -3,6 +3,7 @@
 use super::{Face, FaceSet, is_material};
 use crate::filters::separable::{AxisOperator, Boundary, apply_separable, gaussian_derivative_kernel, gaussian_kernel};
 use crate::volume::Volume;
+use crate::{Error, Result};
 use rayon::prelude::*;
 
 /// Gaussian kernels are truncated at this many SDs (scipy's default).
@@ -16,8 +17,12 @@ pub const TRUNCATE: f64 = 4.0;
 /// shape, not of the voxel grid. Where the gradient vanishes (a spot symmetric in all directions,
 /// such as an isolated voxel), the normal is the sum of the normals of the voxel's faces in
 /// `faces`, or, if those cancel (a one-voxel wall), the normal of its first face in `faces`.
-pub fn outward_normals(volume: &Volume, positions: &[[i32; 3]], faces: &[u8], sigma_mm: f64) -> Vec<[f32; 3]> {
+///
+/// An SD that is not a positive number of mm, or whose kernels cannot be built along some axis
+/// (see [`check_sigma`]), is an error naming the setting "normal smoothing SD".
+pub fn outward_normals(volume: &Volume, positions: &[[i32; 3]], faces: &[u8], sigma_mm: f64) -> Result<Vec<[f32; 3]>> {
     assert_eq!(positions.len(), faces.len());
+    let kernels = check_sigma(volume, sigma_mm)?;
     let shape = volume.shape;
     let h = volume.voxel_size_zyx();
     let occupancy: Vec<f64> = volume.labels.par_iter().map(|&l| if is_material(l) { 1.0 } else { 0.0 }).collect();
@@ -28,10 +33,8 @@ pub fn outward_normals(volume: &Volume, positions: &[[i32; 3]], faces: &[u8], si
     for axis in 0..3 {
         // ∂/∂axis of the blur: the derivative kernel along `axis`, the Gaussian along the others.
         let ops: [AxisOperator; 3] = std::array::from_fn(|b| {
-            let sigma = sigma_mm / h[b];
-            let kernel =
-                if b == axis { gaussian_derivative_kernel(sigma, TRUNCATE) } else { gaussian_kernel(sigma, TRUNCATE) };
-            AxisOperator::from_correlation(shape[b], &kernel, Boundary::Zero)
+            let kernel = if b == axis { &kernels[b].1 } else { &kernels[b].0 };
+            AxisOperator::from_correlation(shape[b], kernel, Boundary::Zero)
         });
         field.clone_from(&occupancy);
         apply_separable(&mut field, &mut scratch, shape, [&ops[0], &ops[1], &ops[2]]);
@@ -39,7 +42,36 @@ pub fn outward_normals(volume: &Volume, positions: &[[i32; 3]], faces: &[u8], si
             g[axis] = field[i] / h[axis];
         }
     }
-    gradient.iter().zip(faces).map(|(g, &mask)| unit_outward(g, mask, sigma_mm)).collect()
+    Ok(gradient.iter().zip(faces).map(|(g, &mask)| unit_outward(g, mask, sigma_mm)).collect())
+}
+
+/// The smoothing and derivative kernels per axis (z, y, x) for an SD of `sigma_mm`, or an error
+/// naming the setting "normal smoothing SD" where it is not a positive number of mm or, in voxels
+/// of some axis, too wide to build (more than `filters::separable::MAX_KERNEL_RADIUS`) or too
+/// narrow to differentiate.
+pub fn check_sigma(volume: &Volume, sigma_mm: f64) -> Result<[(Vec<f64>, Vec<f64>); 3]> {
+    if !(sigma_mm.is_finite() && sigma_mm > 0.0) {
+        return Err(Error::setting("normal smoothing SD", format!("must be a positive number of mm, got {sigma_mm}")));
+    }
+    let h = volume.voxel_size_zyx();
+    let axis_kernels = |b: usize| -> Result<(Vec<f64>, Vec<f64>)> {
+        let sigma = sigma_mm / h[b];
+        let named = |e: Error| {
+            let why = match e {
+                Error::Setting { message, .. } => message,
+                other => other.to_string(),
+            };
+            Error::setting(
+                "normal smoothing SD",
+                format!("{sigma_mm} mm is {sigma:.4e} voxels of {} mm along {}: {why}", h[b], ["z", "y", "x"][b]),
+            )
+        };
+        Ok((
+            gaussian_kernel(sigma, TRUNCATE).map_err(named)?,
+            gaussian_derivative_kernel(sigma, TRUNCATE).map_err(named)?,
+        ))
+    };
+    Ok([axis_kernels(0)?, axis_kernels(1)?, axis_kernels(2)?])
 }
 
 /// −g normalised, or the face-based fallback where g is rounding noise.
