@@ -340,3 +340,247 @@ fn a_representation_network_too_large_to_allocate_is_refused_at_validation() {
     }
     tool_fails(TRAIN_REPNET, &["params", "--config", path.to_str().unwrap()], &[], &path, "layer_width");
 }
+
+// =============================================================================================
+// Issue 12 items 3 and 4: nothing left behind (interrupts, several files, folder outputs), no
+// hang and no NaN (mc-render's budget and materials, float writers).
+// =============================================================================================
+
+mod nothing_left_behind {
+    use super::common::*;
+    use printvol::io::npy::{NpyBlockWriter, write_array};
+    use printvol::materials::WHITE;
+    use printvol::surface::Positions;
+    use printvol::volume::Volume;
+    use std::path::{Path, PathBuf};
+    use std::process::{Child, Command, Stdio};
+    use std::time::{Duration, Instant};
+
+    const PYRAMID: &str = env!("CARGO_BIN_EXE_blur-pyramid");
+    const SURFACE: &str = env!("CARGO_BIN_EXE_surface-voxels");
+    const MC_RENDER: &str = env!("CARGO_BIN_EXE_mc-render");
+    const TRAIN_REPNET: &str = env!("CARGO_BIN_EXE_train-repnet");
+
+    fn s(p: &Path) -> &str {
+        p.to_str().unwrap()
+    }
+
+    fn names(dir: &Path) -> Vec<String> {
+        let mut names: Vec<String> =
+            std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        names.sort();
+        names
+    }
+
+    /// A white block of `shape` (z, y, x) saved as V.npy + V.json in `dir`.
+    fn block(dir: &Path, shape: [usize; 3]) -> PathBuf {
+        let path = dir.join("v.npy");
+        let n = shape.iter().product();
+        Volume::new(shape, vec![WHITE; n], [0.042333, 0.084667, 0.027]).save(&path, None).unwrap();
+        path
+    }
+
+    /// Waits (up to 20 s) until an entry of `dir` whose name ends with `.tmp` appears.
+    fn wait_for_temporary(child: &mut Child, dir: &Path) {
+        let start = Instant::now();
+        loop {
+            if names(dir).iter().any(|n| n.ends_with(".tmp")) {
+                return;
+            }
+            if let Some(status) = child.try_wait().unwrap() {
+                panic!("the tool ended ({status}) before its temporary appeared");
+            }
+            assert!(start.elapsed() < Duration::from_secs(20), "no temporary appeared in {}", dir.display());
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    fn interrupt(child: &mut Child, signal: i32) -> (Option<i32>, String) {
+        // SAFETY: kill(2) on our own child's pid.
+        assert_eq!(unsafe { libc::kill(child.id() as i32, signal) }, 0);
+        let out = std::mem::replace(child, Command::new("true").spawn().unwrap()).wait_with_output().unwrap();
+        (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+    }
+
+    #[test]
+    fn sigint_and_sigterm_remove_the_temporary_and_exit_130_and_143() {
+        let dir = tempfile::tempdir().unwrap();
+        let volume = block(dir.path(), [40, 140, 140]);
+        for (signal, code) in [(libc::SIGINT, 130), (libc::SIGTERM, 143)] {
+            let out_dir = tempfile::tempdir().unwrap();
+            let out = out_dir.path().join("pyramid.npy");
+            let mut child = Command::new(PYRAMID)
+                .args(["--volume", s(&volume), "--quiet", "-o", s(&out)])
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap();
+            wait_for_temporary(&mut child, out_dir.path());
+            let t = Instant::now();
+            let (status, stderr) = interrupt(&mut child, signal);
+            assert_eq!(status, Some(code), "signal {signal}:\n{stderr}");
+            assert!(stderr.contains("interrupted"), "{stderr}");
+            assert!(t.elapsed() < Duration::from_secs(2));
+            assert_eq!(names(out_dir.path()), Vec::<String>::new(), "left behind after signal {signal}");
+        }
+    }
+
+    #[test]
+    fn an_interrupted_training_leaves_no_model_folder() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = dir.path().join("tiny.json");
+        write_tiny_repnet_config(&config);
+        let text =
+            std::fs::read_to_string(&config).unwrap().replace("\"output_dimensions\": 2", "\"output_dimensions\": 3");
+        std::fs::write(&config, text).unwrap();
+        let png = repo_root().join("data/images/astronaut128.png");
+        let out_dir = tempfile::tempdir().unwrap();
+        let model = out_dir.path().join("model");
+        let mut child = Command::new(TRAIN_REPNET)
+            .args(["image", "--image", s(&png), "--config", s(&config), "--time-budget", "30", "--quiet"])
+            .args(["-o", s(&model)])
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        wait_for_temporary(&mut child, out_dir.path());
+        std::thread::sleep(Duration::from_millis(200));
+        let (status, stderr) = interrupt(&mut child, libc::SIGINT);
+        assert_eq!(status, Some(130), "{stderr}");
+        assert_eq!(names(out_dir.path()), Vec::<String>::new());
+    }
+
+    #[test]
+    fn folder_outputs_appear_whole_and_keep_other_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let volume = block(dir.path(), [3, 4, 5]);
+        // A new nested folder: created with its parent at the end.
+        let fresh = dir.path().join("a").join("surface");
+        run_ok(SURFACE, &["--volume", s(&volume), "--quiet", "-o", s(&fresh)]);
+        assert_eq!(names(&fresh), ["faces.npy", "normals.npy", "positions.npy"]);
+        assert_eq!(names(&dir.path().join("a")), ["surface"]);
+        // An existing folder: its other files stay.
+        run_ok(SURFACE, &["--volume", s(&volume), "--quiet", "-o", s(dir.path())]);
+        assert_eq!(names(dir.path()), ["a", "faces.npy", "normals.npy", "positions.npy", "v.json", "v.npy"]);
+        // An output that is a file: refused, nothing created.
+        let file = dir.path().join("v.json");
+        let out = run_tool(SURFACE, &["--volume", s(&volume), "--quiet", "-o", s(&file)]);
+        assert_eq!(out.status.code(), Some(1));
+        assert!(String::from_utf8_lossy(&out.stderr).contains("not a folder"));
+        assert!(!names(dir.path()).iter().any(|n| n.ends_with(".tmp")));
+    }
+
+    /// A 4³ white block with its 56 surface voxels, for mc-render.
+    fn render_inputs(dir: &Path) -> (PathBuf, PathBuf) {
+        let volume = block(dir, [4, 4, 4]);
+        let rows: Vec<[i32; 3]> =
+            (0..64).map(|i| [i / 16, i / 4 % 4, i % 4]).filter(|p| p.iter().any(|&c| c == 0 || c == 3)).collect();
+        let positions = dir.join("positions.npy");
+        Positions::write(&positions, &rows).unwrap();
+        (volume, positions)
+    }
+
+    #[test]
+    fn mc_render_writes_all_four_files_or_none() {
+        let dir = tempfile::tempdir().unwrap();
+        let (volume, positions) = render_inputs(dir.path());
+        let out = dir.path().join("out.npy");
+        std::fs::create_dir(&out).unwrap();
+        let args = ["--volume", s(&volume), "--positions", s(&positions), "--spp", "4", "--quiet", "-o", s(&out)];
+        let o = run_tool(MC_RENDER, &args);
+        assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+        assert_eq!(names(dir.path()), ["out.npy", "positions.npy", "v.json", "v.npy"]);
+        std::fs::remove_dir(&out).unwrap();
+        run_ok(MC_RENDER, &args);
+        assert_eq!(
+            names(dir.path()),
+            ["out.json", "out.npy", "out.samples.npy", "out.stderr.npy", "positions.npy", "v.json", "v.npy"]
+        );
+    }
+
+    /// The thesis table with white's density set to `density` and albedo 1 in every channel.
+    fn materials_with_white(dir: &Path, density: f64) -> PathBuf {
+        let text = std::fs::read_to_string(repo_root().join("data/materials/thesis-table-3.1.json")).unwrap();
+        let mut table: serde_json::Value = serde_json::from_str(&text).unwrap();
+        for m in table.as_array_mut().unwrap() {
+            if m["label"] == WHITE as u64 {
+                m["density"] = serde_json::json!([density, density, density]);
+                m["albedo"] = serde_json::json!([1.0, 1.0, 1.0]);
+            }
+        }
+        let path = dir.join(format!("materials-{density:e}.json"));
+        std::fs::write(&path, table.to_string()).unwrap();
+        path
+    }
+
+    #[test]
+    fn mc_render_refuses_an_untrackable_material_and_a_budget_that_is_not_positive() {
+        let dir = tempfile::tempdir().unwrap();
+        let (volume, positions) = render_inputs(dir.path());
+        let out = dir.path().join("out.npy");
+        let huge = materials_with_white(dir.path(), 1e300);
+        let base = ["--volume", s(&volume), "--positions", s(&positions), "--quiet", "-o", s(&out)];
+        let t = Instant::now();
+        let mut args = base.to_vec();
+        args.extend(["--materials", s(&huge)]);
+        assert_fails_cleanly(MC_RENDER, &args, "optical depth", Some(&out));
+        assert_fails_cleanly(MC_RENDER, &args, "at most 1e4", Some(&out));
+        for budget in ["0", "-0.5", "NaN"] {
+            let mut args = base.to_vec();
+            let flag = format!("--time-budget={budget}");
+            args.push(&flag);
+            assert_fails_cleanly(MC_RENDER, &args, "--time-budget", Some(&out));
+        }
+        assert!(t.elapsed() < Duration::from_secs(2), "{:?}", t.elapsed());
+        assert_eq!(names(dir.path()), ["materials-1e300.json", "positions.npy", "v.json", "v.npy"]);
+    }
+
+    #[test]
+    fn mc_render_time_budget_stops_paths_that_would_run_for_hours() {
+        // Optical depth 100 per voxel with albedo 1 (under the limit): a path takes about 10⁴
+        // collisions per voxel it crosses, and the 4³ block has no absorption at all.
+        let dir = tempfile::tempdir().unwrap();
+        let (volume, positions) = render_inputs(dir.path());
+        let dense = materials_with_white(dir.path(), 100.0 / 0.084667);
+        let out = dir.path().join("out.npy");
+        let t = Instant::now();
+        let args = ["--volume", s(&volume), "--positions", s(&positions), "--materials", s(&dense)];
+        let o = run_tool(
+            MC_RENDER,
+            &[&args[..], &["--spp", "100000", "--time-budget", "0.3", "--quiet", "-o", s(&out)]].concat(),
+        );
+        assert!(t.elapsed() < Duration::from_secs(2), "took {:?}", t.elapsed());
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        match o.status.code() {
+            // Every voxel got its samples before the budget ran out: four files, no NaN.
+            Some(0) => {
+                let mean = printvol::io::npy::read_array::<f32>(&out).unwrap();
+                assert!(mean.data.iter().all(|v| v.is_finite()));
+            }
+            Some(1) => {
+                assert!(stderr.contains("--time-budget"), "{stderr}");
+                assert!(!out.exists());
+            }
+            other => panic!("exit {other:?}: {stderr}"),
+        }
+        assert!(!names(dir.path()).iter().any(|n| n.ends_with(".tmp")));
+    }
+
+    #[test]
+    fn float_writers_refuse_nan_and_inf_naming_the_count_and_the_first_index() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.npy");
+        let mut data = vec![0.5f32; 12];
+        data[7] = f32::NAN;
+        data[9] = f32::INFINITY;
+        let err = write_array(&path, &[3, 4], &data).unwrap_err().to_string();
+        assert!(err.contains("a.npy") && err.contains("2 value(s)") && err.contains("[1, 3]"), "{err}");
+        write_array(&path, &[3, 4], &[1u8; 12]).unwrap();
+        std::fs::remove_file(&path).unwrap();
+
+        let mut w = NpyBlockWriter::create(&path, &[2, 3]).unwrap();
+        w.write_block(3, &[1.0, f32::NEG_INFINITY, 1.0]).unwrap();
+        w.write_block(0, &[1.0, 1.0, 1.0]).unwrap();
+        let err = w.finish().unwrap_err().to_string();
+        assert!(err.contains("1 value(s)") && err.contains("[1, 1]"), "{err}");
+        assert_eq!(names(dir.path()), Vec::<String>::new());
+    }
+}

@@ -2,7 +2,7 @@
 
 use clap::Parser;
 use printvol::io::npy::read_array_shaped;
-use printvol::log::{Log, run_tool};
+use printvol::log::{Log, run_tool_naming};
 use printvol::materials::Materials;
 use printvol::surface::{FaceSet, Positions, exposed_by_flood};
 use printvol::transport::{RenderSettings, RenderSidecar, render, write_appearance};
@@ -16,7 +16,9 @@ use std::path::PathBuf;
 /// under uniform white light through a smooth n = 1.5 surface, divided by the light that entered
 /// (docs/pipeline.md §8). Writes OUT.npy (N, 3) float32 linear RGB in the order of --positions,
 /// OUT.stderr.npy (N, 3) its standard error, OUT.samples.npy (N, 3) int32 the samples taken, and
-/// OUT.json with the settings and the path statistics.
+/// OUT.json with the settings and the path statistics, all four or none. OUT.stderr.npy is inf
+/// where a channel has fewer than 2 samples. Refuses a material whose optical depth per voxel is
+/// over 1e4, and a --time-budget that is not positive; the budget is checked inside long paths.
 #[derive(Parser)]
 #[command(version, about = "Monte Carlo volumetric path tracing of a printed volume's surface appearance")]
 struct Args {
@@ -44,7 +46,8 @@ struct Args {
     target_stderr: Option<f64>,
     #[arg(long, default_value_t = 64)]
     min_spp: u32,
-    /// Stop after this many seconds; voxels then carry fewer samples, as OUT.samples.npy says.
+    /// Stop after this many seconds (> 0); voxels then carry fewer samples, as OUT.samples.npy
+    /// says. Fails if it runs out before every voxel has a sample.
     #[arg(long)]
     time_budget: Option<f64>,
     /// Edge of the majorant super-voxels in mm.
@@ -58,7 +61,7 @@ struct Args {
 
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
-    run_tool(|| {
+    run_tool_naming(&[("time budget", "--time-budget"), ("materials", "--materials")], || {
         let log = Log::new("mc-render", args.quiet.quiet);
         let materials = Materials::load_or_default(args.materials.materials.as_deref())?;
         let volume = Volume::load_checked(&args.volume, &materials)?;

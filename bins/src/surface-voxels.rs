@@ -77,8 +77,10 @@ fn main() -> ExitCode {
             };
             return Err(Error::format(&args.volume, format!("no surface voxels: {why}")));
         }
-        std::fs::create_dir_all(&args.output).map_err(|e| Error::io(&args.output, e))?;
-        found.save(&args.output)?;
+        // Built beside OUT_DIR and moved in at the end: nothing is left on failure or interrupt.
+        let folder = printvol::io::atomic::OutputFolder::create(&args.output)?;
+        found.save(folder.path())?;
+        folder.commit()?;
         let counts: Map<_, _> =
             Face::ALL.iter().zip(found.face_counts()).map(|(f, n)| (f.name().into(), json!(n))).collect();
         log.event(

@@ -1,6 +1,7 @@
 //! `train-repnet`: trains, queries and renders the thesis's representation network (§3.1, §5.1–5.3).
 
 use clap::{Args as ClapArgs, Parser, Subcommand};
+use printvol::io::atomic::OutputFolder;
 use printvol::io::npy::{read_array_shaped, write_array};
 use printvol::log::{Log, run_tool_naming};
 use printvol::repnet::data::{Channel, image_data, pyramid_data};
@@ -174,7 +175,7 @@ fn run_training(
     args: &TrainArgs,
     config: Config,
     region: Option<Vec<Vec<u32>>>,
-) -> Result<Model> {
+) -> Result<(Model, OutputFolder)> {
     let log = Log::new("train-repnet", args.quiet.quiet);
     let domain = Domain {
         kind: kind.into(),
@@ -203,8 +204,10 @@ fn run_training(
         (None, Some(_)) => usize::MAX / 2,
         (None, None) => config.epochs,
     };
-    let out = &args.output;
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    // Built under a temporary name beside --output and moved there by the caller's commit; on an
+    // error or an interrupt nothing is left.
+    let folder = OutputFolder::create(&args.output)?;
+    let out = folder.path();
     let log_path = out.join("log.jsonl");
     let mut log_file = std::io::BufWriter::new(std::fs::File::create(&log_path).map_err(|e| Error::io(&log_path, e))?);
     let options = TrainOptions {
@@ -237,7 +240,7 @@ fn run_training(
     sink(&record)?;
     log.event("done", record);
     let _ = std::fs::remove_dir_all(out.join("checkpoint"));
-    Ok(model)
+    Ok((model, folder))
 }
 
 /// The per-level stencil region of the surface voxels in `path` ((N, 3) int32 (z, y, x)).
@@ -280,18 +283,19 @@ fn main() -> ExitCode {
             let levels = levels.unwrap_or_else(|| vec![0.0]);
             let data = image_data(&image, &levels)?;
             let names = vec!["R".into(), "G".into(), "B".into()];
-            let model = run_training("image", &image, data, names, &train, config, None)?;
+            let (model, folder) = run_training("image", &image, data, names, &train, config, None)?;
             let (h, w) = (model.domain.shape[0], model.domain.shape[1]);
             let mut all = Vec::with_capacity(levels.len() * h * w * 3);
             for l in 0..levels.len() {
                 all.extend(model.render(l).into_iter().map(|v| v.clamp(0.0, 1.0)));
             }
-            let path = train.output.join("prediction.npy");
+            let path = folder.path().join("prediction.npy");
             if with_levels {
-                write_array(&path, &[levels.len(), h, w, 3], &all)
+                write_array(&path, &[levels.len(), h, w, 3], &all)?;
             } else {
-                write_array(&path, &[h, w, 3], &all)
+                write_array(&path, &[h, w, 3], &all)?;
             }
+            folder.commit()
         }
         Command::Volume { pyramid, channel, surface, train } => {
             let config = read_config(&train)?;
@@ -300,7 +304,7 @@ fn main() -> ExitCode {
                 Some(path) => Some(read_region(path, &data)?),
                 None => None,
             };
-            run_training("volume", &pyramid, data, channel.output_names(), &train, config, region).map(|_| ())
+            run_training("volume", &pyramid, data, channel.output_names(), &train, config, region)?.1.commit()
         }
         Command::Eval { model, pyramid, channel, surface, max_cells, seed: SeedArg { seed } } => {
             let m = Model::load(&model)?;

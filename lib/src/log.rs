@@ -79,6 +79,8 @@ pub fn run_tool(body: impl FnOnce() -> crate::Result<()>) -> std::process::ExitC
 ///
 /// [`Error::Setting`]: crate::Error::Setting
 pub fn run_tool_naming(flags: &[(&str, &str)], body: impl FnOnce() -> crate::Result<()>) -> std::process::ExitCode {
+    // SIGINT/SIGTERM remove this process's temporary outputs and exit 130/143.
+    crate::io::interrupt::install();
     match body() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

@@ -11,7 +11,7 @@
 
 use super::training::{self, TrainingOptions};
 use crate::io::json::write_json;
-use crate::io::npy::write_array;
+use crate::io::npy::{Finite, write_array, write_array_checked};
 use crate::materials::Materials;
 use crate::rng::{Pcg32, splitmix64};
 use crate::surface::{self, Positions};
@@ -173,7 +173,9 @@ impl TrainingSetSettings {
         let path = |name: &str| dir.join(name);
         Positions::write(&path(&file("positions")), &positions)?;
         write_array(&path(&file("faces")), &[k], &faces)?;
-        write_array(&path(&file("stderr")), &[k, 3], &flat(&appearance.stderr))?;
+        // inf where a channel has fewer than 2 samples, as in mc-render's OUT.stderr.npy.
+        let stderr = flat(&appearance.stderr);
+        write_array_checked(&path(&file("stderr")), &[k, 3], &stderr, Finite::AllowInfinity)?;
         write_array(&path(&file("appearance")), &[k, 3], &flat(&appearance.mean))?;
         let mean_stderr = appearance.stderr.iter().flatten().map(|&e| e as f64).sum::<f64>() / (3 * k.max(1)) as f64;
         let mean_rgb: [f64; 3] =

@@ -1,6 +1,6 @@
 //! JSON documents (settings, sidecars) read with file-naming errors and written atomically.
 
-use crate::io::atomic::write_atomically;
+use crate::io::atomic::{Transaction, write_atomically};
 use crate::{Error, Result};
 use serde::{Serialize, de::DeserializeOwned};
 use std::path::Path;
@@ -11,8 +11,15 @@ pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T> {
 }
 
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
-    write_atomically(path, |w| {
-        serde_json::to_writer_pretty(&mut *w, value).map_err(std::io::Error::other)?;
-        std::io::Write::write_all(w, b"\n")
-    })
+    write_atomically(path, |w| encode(w, value))
+}
+
+/// [`write_json`] as one file of `tx` (renamed when the transaction commits).
+pub fn write_json_in<T: Serialize>(tx: &mut Transaction, path: &Path, value: &T) -> Result<()> {
+    tx.write(path, |w| encode(w, value))
+}
+
+fn encode<T: Serialize>(w: &mut impl std::io::Write, value: &T) -> std::io::Result<()> {
+    serde_json::to_writer_pretty(&mut *w, value).map_err(std::io::Error::other)?;
+    w.write_all(b"\n")
 }

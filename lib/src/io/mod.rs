@@ -2,6 +2,7 @@
 //! interrupted run never leaves a half-written output behind.
 
 pub mod atomic;
+pub mod interrupt;
 pub mod discrete;
 pub mod json;
 pub mod npy;

@@ -1,7 +1,7 @@
 //! `.npy` arrays (C order) with dtype and rank checks, atomic writes, and a block writer that
 //! streams arrays too large to hold in memory.
 
-use crate::io::atomic::{create_temp_beside, persist, write_atomically};
+use crate::io::atomic::{Transaction, create_temp_beside, persist, write_atomically};
 use crate::{Error, Result};
 use npyz::{AutoSerialize, Deserialize, Order, WriterBuilder};
 use std::io::{BufReader, Seek, SeekFrom, Write};
@@ -163,8 +163,61 @@ pub fn read_array_shaped<T: AutoSerialize + Deserialize>(path: &Path, dims: &[Op
     Ok(array)
 }
 
-/// Writes a C-order array atomically.
-pub fn write_array<T: AutoSerialize + Clone>(path: &Path, shape: &[usize], data: &[T]) -> Result<()> {
+/// Which values a float array may hold when it is written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Finite {
+    /// Every value finite: NaN or ±inf is an error (the default of every writer).
+    Required,
+    /// ±inf allowed, NaN still an error: mc-render's standard errors, where inf means fewer
+    /// than 2 samples (docs/pipeline.md §8).
+    AllowInfinity,
+}
+
+/// The count of values of `data` that `finite` does not allow and the flat index of the first;
+/// `None` for a non-float `T` or when all are allowed.
+fn disallowed<T: 'static>(data: &[T], finite: Finite) -> Option<(usize, usize)> {
+    use std::any::Any;
+    let bad = |x: &T| -> bool {
+        let x = x as &dyn Any;
+        let v = if let Some(v) = x.downcast_ref::<f32>() {
+            *v as f64
+        } else if let Some(v) = x.downcast_ref::<f64>() {
+            *v
+        } else {
+            return false;
+        };
+        if finite == Finite::AllowInfinity { v.is_nan() } else { !v.is_finite() }
+    };
+    let id = std::any::TypeId::of::<T>();
+    if id != std::any::TypeId::of::<f32>() && id != std::any::TypeId::of::<f64>() {
+        return None;
+    }
+    let first = data.iter().position(bad)?;
+    Some((data[first..].iter().filter(|x| bad(x)).count(), first))
+}
+
+/// `flat` as a C-order index into `shape`.
+fn unravel(shape: &[usize], mut flat: usize) -> Vec<usize> {
+    let mut index = vec![0; shape.len()];
+    for (a, &n) in shape.iter().enumerate().rev() {
+        if n > 0 {
+            index[a] = flat % n;
+            flat /= n;
+        }
+    }
+    index
+}
+
+fn non_finite_error(path: &Path, shape: &[usize], count: usize, first: usize, finite: Finite) -> Error {
+    let what = if finite == Finite::AllowInfinity { "NaN" } else { "NaN or infinite" };
+    Error::invalid(format!(
+        "{}: not written: {count} value(s) are {what}, the first at index {:?} (flat {first})",
+        path.display(),
+        unravel(shape, first)
+    ))
+}
+
+fn check_array<T: 'static>(path: &Path, shape: &[usize], data: &[T], finite: Finite) -> Result<Vec<u64>> {
     let total: usize = shape.iter().product();
     if total != data.len() {
         return Err(Error::invalid(format!(
@@ -173,23 +226,61 @@ pub fn write_array<T: AutoSerialize + Clone>(path: &Path, shape: &[usize], data:
             data.len()
         )));
     }
-    let shape_u64: Vec<u64> = shape.iter().map(|&d| d as u64).collect();
-    write_atomically(path, |w| {
-        let mut writer = npyz::WriteOptions::<T>::new().default_dtype().shape(&shape_u64).writer(w).begin_nd()?;
-        writer.extend(data.iter().cloned())?;
-        writer.finish()
-    })
+    if let Some((count, first)) = disallowed(data, finite) {
+        return Err(non_finite_error(path, shape, count, first, finite));
+    }
+    Ok(shape.iter().map(|&d| d as u64).collect())
+}
+
+fn encode<T: AutoSerialize + Clone>(w: &mut impl Write, shape: &[u64], data: &[T]) -> std::io::Result<()> {
+    let mut writer = npyz::WriteOptions::<T>::new().default_dtype().shape(shape).writer(w).begin_nd()?;
+    writer.extend(data.iter().cloned())?;
+    writer.finish()
+}
+
+/// Writes a C-order array atomically. A float array holding NaN or ±inf is refused (nothing is
+/// written), naming the count and the first index.
+pub fn write_array<T: AutoSerialize + Clone + 'static>(path: &Path, shape: &[usize], data: &[T]) -> Result<()> {
+    write_array_checked(path, shape, data, Finite::Required)
+}
+
+/// [`write_array`] with the given rule for non-finite values.
+pub fn write_array_checked<T: AutoSerialize + Clone + 'static>(
+    path: &Path,
+    shape: &[usize],
+    data: &[T],
+    finite: Finite,
+) -> Result<()> {
+    let shape_u64 = check_array(path, shape, data, finite)?;
+    write_atomically(path, |w| encode(w, &shape_u64, data))
+}
+
+/// [`write_array_checked`] as one file of `tx` (renamed when the transaction commits).
+pub fn write_array_in<T: AutoSerialize + Clone + 'static>(
+    tx: &mut Transaction,
+    path: &Path,
+    shape: &[usize],
+    data: &[T],
+    finite: Finite,
+) -> Result<()> {
+    let shape_u64 = check_array(path, shape, data, finite)?;
+    tx.write(path, |w| encode(w, &shape_u64, data))
 }
 
 /// Streams a large float32 array to disk block by block, at any offsets, in any order.
 ///
 /// The header is written first and the file is sized up front; [`Self::finish`] renames it onto
-/// the destination. Dropping the writer without finishing removes the temporary file.
+/// the destination. Dropping the writer without finishing removes the temporary file. NaN or
+/// ±inf in any block makes [`Self::finish`] fail (with the count and the first index) and
+/// remove the temporary.
 pub struct NpyBlockWriter {
     path: PathBuf,
     temp: tempfile::NamedTempFile,
     data_start: u64,
     len: u64,
+    shape: Vec<usize>,
+    /// Non-finite values written so far and the least flat index among them.
+    non_finite: (usize, usize),
 }
 
 impl NpyBlockWriter {
@@ -207,13 +298,24 @@ impl NpyBlockWriter {
         let file = temp.as_file_mut();
         file.write_all(&header).map_err(|e| Error::io(path, e))?;
         file.set_len(header.len() as u64 + 4 * len).map_err(|e| Error::io(path, e))?;
-        Ok(NpyBlockWriter { path: path.to_path_buf(), temp, data_start: header.len() as u64, len })
+        Ok(NpyBlockWriter {
+            path: path.to_path_buf(),
+            temp,
+            data_start: header.len() as u64,
+            len,
+            shape: shape.to_vec(),
+            non_finite: (0, usize::MAX),
+        })
     }
 
     /// Writes `values` starting at flat element index `offset`.
     pub fn write_block(&mut self, offset: usize, values: &[f32]) -> Result<()> {
         if offset as u64 + values.len() as u64 > self.len {
             return Err(Error::invalid(format!("{}: block past the end of the array", self.path.display())));
+        }
+        if let Some((count, first)) = disallowed(values, Finite::Required) {
+            self.non_finite.0 += count;
+            self.non_finite.1 = self.non_finite.1.min(offset + first);
         }
         let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
         let file = self.temp.as_file_mut();
@@ -222,6 +324,10 @@ impl NpyBlockWriter {
     }
 
     pub fn finish(self) -> Result<()> {
+        let (count, first) = self.non_finite;
+        if count > 0 {
+            return Err(non_finite_error(&self.path, &self.shape, count, first, Finite::Required));
+        }
         persist(self.temp, &self.path)
     }
 }

@@ -1,11 +1,14 @@
 //! mc-render's files: `OUT.npy` (N, 3) float32 the appearance, with `OUT.stderr.npy` (N, 3)
 //! float32 its standard error, `OUT.samples.npy` (N, 3) int32 the samples taken and `OUT.json`
-//! the [`RenderSidecar`] beside it.
+//! the [`RenderSidecar`] beside it. The standard error is inf where a voxel's channel has fewer
+//! than 2 samples (`--spp 1`, or a time budget that ran out in the first pass); that file alone
+//! may hold inf, none may hold NaN.
 
 use super::render::{Appearance, RenderSidecar};
 use crate::Result;
-use crate::io::json::write_json;
-use crate::io::npy::write_array;
+use crate::io::atomic::Transaction;
+use crate::io::json::write_json_in;
+use crate::io::npy::{Finite, write_array_in};
 use std::path::{Path, PathBuf};
 
 /// `OUT.npy` → `OUT.<suffix>` in the same folder (`suffix` e.g. "stderr.npy").
@@ -15,16 +18,19 @@ pub fn side_path(output: &Path, suffix: &str) -> PathBuf {
 }
 
 /// Writes `appearance` to `output` (OUT.npy) and its side files OUT.stderr.npy, OUT.samples.npy
-/// and OUT.json (`sidecar`). The side files are written first and the main output last, so that
-/// its presence means all are there.
+/// and OUT.json (`sidecar`), all or nothing: every file is written as a temporary, and they are
+/// renamed (the main output last) only once all four are complete.
 pub fn write_appearance(output: &Path, appearance: &Appearance, sidecar: &RenderSidecar) -> Result<()> {
     let n = appearance.mean.len();
     let flat = |rows: &[[f32; 3]]| rows.iter().flatten().copied().collect::<Vec<f32>>();
     let samples: Vec<i32> = appearance.samples.iter().flatten().map(|&s| s as i32).collect();
-    write_array(&side_path(output, "stderr.npy"), &[n, 3], &flat(&appearance.stderr))?;
-    write_array(&side_path(output, "samples.npy"), &[n, 3], &samples)?;
-    write_json(&output.with_extension("json"), sidecar)?;
-    write_array(output, &[n, 3], &flat(&appearance.mean))
+    let mut tx = Transaction::new();
+    let stderr = flat(&appearance.stderr);
+    write_array_in(&mut tx, &side_path(output, "stderr.npy"), &[n, 3], &stderr, Finite::AllowInfinity)?;
+    write_array_in(&mut tx, &side_path(output, "samples.npy"), &[n, 3], &samples, Finite::Required)?;
+    write_json_in(&mut tx, &output.with_extension("json"), sidecar)?;
+    write_array_in(&mut tx, output, &[n, 3], &flat(&appearance.mean), Finite::Required)?;
+    tx.commit()
 }
 
 #[cfg(test)]
@@ -69,5 +75,17 @@ mod tests {
         assert_eq!((samples.shape, samples.data), (vec![2, 3], vec![4, 4, 4, 2, 3, 4]));
         let back: RenderSidecar = read_json(&dir.path().join("appearance.json")).unwrap();
         assert_eq!(back, sidecar);
+
+        // A NaN in the mean, or a main output that is a folder: none of the four files is written.
+        let other = tempfile::tempdir().unwrap();
+        let out = other.path().join("appearance.npy");
+        let mut bad = appearance.clone();
+        bad.mean[1][2] = f32::NAN;
+        let err = write_appearance(&out, &bad, &sidecar).unwrap_err().to_string();
+        assert!(err.contains("1 value(s) are NaN or infinite, the first at index [1, 2]"), "{err}");
+        std::fs::create_dir(&out).unwrap();
+        assert!(write_appearance(&out, &appearance, &sidecar).is_err());
+        let names: Vec<_> = std::fs::read_dir(other.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names, ["appearance.npy"]);
     }
 }

@@ -14,7 +14,7 @@
 
 use super::medium::{Medium, clearance_map};
 use super::optics::{diffuse_fresnel_external, fresnel, refract_at_axis_face, rotate_about, sample_azimuth};
-use super::walk::{Fate, WalkStats, walk};
+use super::walk::{Deadline, Fate, WalkStats, walk};
 use crate::materials::{CHANNELS, Materials};
 use crate::rng::Pcg32;
 use crate::volume::Volume;
@@ -22,7 +22,7 @@ use crate::{Error, Result};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RenderSettings {
@@ -127,6 +127,37 @@ impl RenderSidecar {
     pub const QUANTITY: &str = "diffuse body reflectance / (1 - F_d,ext), linear RGB, per surface voxel";
 }
 
+/// The most optical depth (σt times the longest voxel edge) a material may have per voxel: beyond
+/// it a path takes ~τ² collisions to cross one voxel of a scattering material, so it cannot be
+/// tracked in any useful time (the thesis's densest material has about 3).
+pub const MAX_OPTICAL_DEPTH_PER_VOXEL: f64 = 1e4;
+
+/// Refuses a material of the volume whose optical depth per voxel exceeds
+/// [`MAX_OPTICAL_DEPTH_PER_VOXEL`] in some channel.
+pub fn check_trackable(volume: &Volume, materials: &Materials) -> Result<()> {
+    let edge = volume.voxel_size_zyx().into_iter().fold(0.0f64, f64::max);
+    let present = volume.labels_present();
+    for m in materials.list().filter(|m| present[m.label as usize] && m.label != crate::materials::AIR) {
+        for c in 0..CHANNELS {
+            let (s, a) = materials.coefficients(m.label, c);
+            let tau = (s + a) * edge;
+            if !(tau <= MAX_OPTICAL_DEPTH_PER_VOXEL) {
+                return Err(Error::setting(
+                    "materials",
+                    format!(
+                        "material {} ({}) in channel {c}: σt {} /mm over a {edge} mm voxel is an optical depth of \
+                         {tau:e} per voxel; the path tracer can follow at most {MAX_OPTICAL_DEPTH_PER_VOXEL:e}",
+                        m.label,
+                        m.name,
+                        s + a
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Face areas (mm²) of a voxel, indexed by face bit (−z, +z, −y, +y, −x, +x).
 fn face_areas(h: [f64; 3]) -> [f64; 6] {
     let [hz, hy, hx] = h;
@@ -134,7 +165,15 @@ fn face_areas(h: [f64; 3]) -> [f64; 6] {
 }
 
 /// One sample for voxel `v` with exposed `faces`: its score and how the path ended.
-pub fn sample(medium: &Medium, v: [i64; 3], faces: u8, rng: &mut Pcg32, stats: &mut WalkStats) -> (f64, Fate) {
+/// A walk stopped by `deadline` scores 0 and is [`Fate::OutOfTime`] (the caller discards it).
+pub fn sample(
+    medium: &Medium,
+    v: [i64; 3],
+    faces: u8,
+    rng: &mut Pcg32,
+    stats: &mut WalkStats,
+    deadline: &Deadline,
+) -> (f64, Fate) {
     let h = medium.voxel_mm;
     let areas = face_areas(h);
     let total: f64 = (0..6).filter(|f| faces & (1 << f) != 0).map(|f| areas[f]).sum();
@@ -158,10 +197,10 @@ pub fn sample(medium: &Medium, v: [i64; 3], faces: u8, rng: &mut Pcg32, stats: &
     let d = rotate_about(inward, cos_theta, sample_azimuth(rng));
     let (f, cos_t) = fresnel(cos_theta, 1.0, medium.ior);
     let d = refract_at_axis_face(d, axis, 1.0 / medium.ior, cos_t, inward[axis]);
-    let fate = walk(medium, v, p, d, rng, stats);
+    let fate = walk(medium, v, p, d, rng, stats, deadline);
     let score = match fate {
         Fate::Escaped { .. } => 1.0 - f,
-        Fate::Absorbed => 0.0,
+        Fate::Absorbed | Fate::OutOfTime => 0.0,
     };
     (score, fate)
 }
@@ -182,6 +221,11 @@ pub fn render(
     if !(settings.ior >= 1.0 && settings.ior.is_finite()) || settings.spp == 0 || settings.batch == 0 {
         return Err(Error::invalid("need ior ≥ 1, spp ≥ 1 and batch ≥ 1"));
     }
+    if let Some(b) = settings.time_budget_s
+        && !(b > 0.0 && !b.is_nan())
+    {
+        return Err(Error::setting("time budget", format!("must be a positive number of seconds, not {b}")));
+    }
     for (i, (p, &f)) in positions.iter().zip(faces).enumerate() {
         let inside = (0..3).all(|a| p[a] >= 0 && (p[a] as usize) < volume.shape[a]);
         if !inside || f & 0b11_1111 == 0 {
@@ -191,7 +235,12 @@ pub fn render(
             return Err(Error::invalid(format!("position {i} {p:?} is air, not a surface voxel")));
         }
     }
+    check_trackable(volume, materials)?;
     let start = Instant::now();
+    // A budget too large for the clock is no budget.
+    let deadline = Deadline::new(
+        settings.time_budget_s.and_then(|b| Duration::try_from_secs_f64(b).ok()).and_then(|b| start.checked_add(b)),
+    );
     let f_d = if settings.ior == 1.0 { 0.0 } else { diffuse_fresnel_external(settings.ior) };
     let clearance = clearance_map(volume);
     let media: Vec<Medium> = (0..CHANNELS)
@@ -212,7 +261,7 @@ pub fn render(
         if tallies.iter().all(|t| t.iter().all(|c| !active(c))) {
             break;
         }
-        if settings.time_budget_s.is_some_and(|b| start.elapsed().as_secs_f64() >= b) {
+        if deadline.check() {
             report.stopped_by_time_budget = true;
             break;
         }
@@ -232,14 +281,18 @@ pub fn render(
                     }
                     let end = (t.n + settings.batch).min(settings.spp);
                     for s in t.n..end {
+                        if deadline.has_passed() {
+                            break;
+                        }
                         let mut rng = Pcg32::keyed(settings.seed, [key, c as u64, s as u64]);
-                        let (score, fate) = sample(&media[c], v, mask, &mut rng, &mut stats);
-                        t.add(score / (1.0 - f_d));
-                        paths += 1;
+                        let (score, fate) = sample(&media[c], v, mask, &mut rng, &mut stats, &deadline);
                         match fate {
                             Fate::Escaped { face } => escaped[face] += 1,
                             Fate::Absorbed => absorbed += 1,
+                            Fate::OutOfTime => break,
                         }
+                        t.add(score / (1.0 - f_d));
+                        paths += 1;
                     }
                 }
                 (stats, escaped, absorbed, paths)
@@ -266,8 +319,20 @@ pub fn render(
         progress(done, errors.iter().sum::<f64>() / errors.len().max(1) as f64);
     }
     report.seconds = start.elapsed().as_secs_f64();
+    let unsampled = tallies.iter().flatten().filter(|t| t.n == 0).count();
+    if unsampled > 0 {
+        return Err(Error::setting(
+            "time budget",
+            format!(
+                "{} s ran out before every voxel had a sample in every channel ({unsampled} of {} voxel channels \
+                 have none); give more time or fewer voxels",
+                settings.time_budget_s.unwrap_or(0.0),
+                CHANNELS * tallies.len()
+            ),
+        ));
+    }
     Ok(Appearance {
-        mean: tallies.iter().map(|t| t.map(|c| if c.n == 0 { f32::NAN } else { c.mean as f32 })).collect(),
+        mean: tallies.iter().map(|t| t.map(|c| c.mean as f32)).collect(),
         stderr: tallies.iter().map(|t| t.map(|c| c.stderr() as f32)).collect(),
         samples: tallies.iter().map(|t| t.map(|c| c.n)).collect(),
         report,

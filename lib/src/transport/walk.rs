@@ -7,11 +7,64 @@
 //! σt, which finds every material–air face. Both are unbiased.
 //! Absorption is analog (a real collision scatters with probability albedo, else the path ends),
 //! so the throughput is always 1: a path ends only by absorption or escape, with no weight to
-//! roulette and no cap on its length.
+//! roulette and no cap on its length. A [`Deadline`] (the time budget) is checked every
+//! [`CHECK_EVERY`] events of a path, so a path that would run for ever still stops.
 
 use super::medium::Medium;
 use super::optics::{fresnel, refract_at_axis_face, rotate_about, sample_azimuth, sample_hg_cos};
 use crate::rng::Pcg32;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// A walk looks at the clock once every this many events (collisions and voxel steps).
+pub const CHECK_EVERY: u32 = 1 << 12;
+
+/// When walks must stop (shared by every thread): once the clock has passed it, every walk that
+/// looks ends [`Fate::OutOfTime`].
+#[derive(Debug, Default)]
+pub struct Deadline {
+    at: Option<Instant>,
+    passed: AtomicBool,
+}
+
+impl Deadline {
+    pub fn new(at: Option<Instant>) -> Self {
+        Deadline { at, passed: AtomicBool::new(false) }
+    }
+
+    /// Looks at the clock (and remembers a passed deadline for every thread).
+    #[inline]
+    pub fn check(&self) -> bool {
+        if self.passed.load(Ordering::Relaxed) {
+            return true;
+        }
+        let passed = self.at.is_some_and(|at| Instant::now() >= at);
+        if passed {
+            self.passed.store(true, Ordering::Relaxed);
+        }
+        passed
+    }
+
+    /// Whether some walk or pass has already found the deadline passed (no clock read).
+    #[inline]
+    pub fn has_passed(&self) -> bool {
+        self.passed.load(Ordering::Relaxed)
+    }
+}
+
+/// Counts a walk's events and looks at the deadline every [`CHECK_EVERY`]th.
+struct Budget<'d> {
+    deadline: &'d Deadline,
+    events: u32,
+}
+
+impl Budget<'_> {
+    #[inline]
+    fn exhausted(&mut self) -> bool {
+        self.events = self.events.wrapping_add(1);
+        self.events % CHECK_EVERY == 0 && self.deadline.check()
+    }
+}
 
 /// How a walk ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -21,6 +74,8 @@ pub enum Fate {
         face: usize,
     },
     Absorbed,
+    /// Stopped by the deadline; the sample is not scored.
+    OutOfTime,
 }
 
 /// Event counts of one or many walks.
@@ -88,12 +143,29 @@ fn exp1(rng: &mut Pcg32) -> f64 {
     -(1.0 - rng.uniform()).ln()
 }
 
-/// Traces one path starting at `p` inside voxel `v`, heading `d` (already refracted inward).
-pub fn walk(medium: &Medium, v: [i64; 3], p: [f64; 3], d: [f64; 3], rng: &mut Pcg32, stats: &mut WalkStats) -> Fate {
+/// Traces one path starting at `p` inside voxel `v`, heading `d` (already refracted inward),
+/// until it escapes, is absorbed or finds `deadline` passed.
+pub fn walk(
+    medium: &Medium,
+    v: [i64; 3],
+    p: [f64; 3],
+    d: [f64; 3],
+    rng: &mut Pcg32,
+    stats: &mut WalkStats,
+    deadline: &Deadline,
+) -> Fate {
     let before = stats.real_collisions + stats.null_collisions;
-    let fate = walk_events(medium, v, p, d, rng, stats);
+    let mut budget = Budget { deadline, events: 0 };
+    let fate = walk_events(medium, v, p, d, rng, stats, &mut budget);
     stats.longest_path = stats.longest_path.max(stats.real_collisions + stats.null_collisions - before);
     fate
+}
+
+/// How a delta-tracked box was left.
+enum Tracked {
+    Exit(usize, bool),
+    Absorbed,
+    OutOfTime,
 }
 
 /// What a real collision did.
@@ -113,12 +185,23 @@ fn collide(medium: &Medium, w: &mut Walker, label: u8, rng: &mut Pcg32) -> Colli
     Collision::Scattered
 }
 
-fn walk_events(medium: &Medium, v: [i64; 3], p: [f64; 3], d: [f64; 3], rng: &mut Pcg32, stats: &mut WalkStats) -> Fate {
+fn walk_events(
+    medium: &Medium,
+    v: [i64; 3],
+    p: [f64; 3],
+    d: [f64; 3],
+    rng: &mut Pcg32,
+    stats: &mut WalkStats,
+    budget: &mut Budget,
+) -> Fate {
     let mut w = Walker { p, d, inv_d: [0.0; 3], v };
     w.set_direction(d);
     let h = medium.voxel_mm;
     let mut tau = exp1(rng);
     loop {
+        if budget.exhausted() {
+            return Fate::OutOfTime;
+        }
         let (pure, majorant) = medium.supervoxel_info(medium.supervoxel(w.v));
         let clearance = if pure { 0 } else { medium.clearance(w.v) as i64 };
         let (axis, positive) = if pure || clearance > 0 {
@@ -132,9 +215,10 @@ fn walk_events(medium: &Medium, v: [i64; 3], p: [f64; 3], d: [f64; 3], rng: &mut
                 let hi_v: [i64; 3] = std::array::from_fn(|a| w.v[a] + clearance + 1);
                 (lo_v, hi_v, medium.material_majorant)
             };
-            match delta_track(medium, &mut w, lo_v, hi_v, majorant, &mut tau, rng, stats) {
-                Some(exit) => exit,
-                None => return Fate::Absorbed,
+            match delta_track(medium, &mut w, lo_v, hi_v, majorant, &mut tau, rng, stats, budget) {
+                Tracked::Exit(axis, positive) => (axis, positive),
+                Tracked::Absorbed => return Fate::Absorbed,
+                Tracked::OutOfTime => return Fate::OutOfTime,
             }
         } else {
             // One voxel at a time, with its exact σt; collisions stay inside the voxel.
@@ -156,6 +240,9 @@ fn walk_events(medium: &Medium, v: [i64; 3], p: [f64; 3], d: [f64; 3], rng: &mut
                 if let Collision::Absorbed = collide(medium, &mut w, label, rng) {
                     return Fate::Absorbed;
                 }
+                if budget.exhausted() {
+                    return Fate::OutOfTime;
+                }
             }
         };
         if let Some(fate) = cross_face(medium, &mut w, axis, positive, rng, stats) {
@@ -166,7 +253,7 @@ fn walk_events(medium: &Medium, v: [i64; 3], p: [f64; 3], d: [f64; 3], rng: &mut
 
 /// Delta tracking inside the voxel box `lo_v..hi_v`, which holds no refractive face, against
 /// `majorant` (≥ every σt inside). Collisions stay inside; returns the exit face with the walker on
-/// the box's boundary and in the box's voxel there, or `None` if the path was absorbed.
+/// the box's boundary and in the box's voxel there, or how the path ended inside.
 #[allow(clippy::too_many_arguments)]
 #[inline]
 fn delta_track(
@@ -178,7 +265,8 @@ fn delta_track(
     tau: &mut f64,
     rng: &mut Pcg32,
     stats: &mut WalkStats,
-) -> Option<(usize, bool)> {
+    budget: &mut Budget,
+) -> Tracked {
     let h = medium.voxel_mm;
     let lo: [f64; 3] = std::array::from_fn(|a| lo_v[a] as f64 * h[a]);
     let hi: [f64; 3] = std::array::from_fn(|a| hi_v[a] as f64 * h[a]);
@@ -193,7 +281,10 @@ fn delta_track(
             let mut last = cell_at(w.p);
             last[axis] = if positive { hi_v[axis] - 1 } else { lo_v[axis] };
             w.v = last;
-            return Some((axis, positive));
+            return Tracked::Exit(axis, positive);
+        }
+        if budget.exhausted() {
+            return Tracked::OutOfTime;
         }
         w.advance(*tau / majorant);
         let cell = cell_at(w.p);
@@ -206,7 +297,7 @@ fn delta_track(
         stats.real_collisions += 1;
         w.v = cell;
         if let Collision::Absorbed = collide(medium, w, here, rng) {
-            return None;
+            return Tracked::Absorbed;
         }
     }
 }
