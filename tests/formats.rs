@@ -674,7 +674,15 @@ fn npy_round_trip_i32() {
 
 #[test]
 fn npy_round_trip_f32() {
-    let special = [f32::NAN, -0.0, f32::INFINITY, f32::NEG_INFINITY, f32::MIN_POSITIVE / 4.0, f32::MAX, 1.0e-30];
+    // NaN and ±inf are refused by the writers (issue 12 item 4; tests/hostile.rs), so the specials
+    // are the finite extremes.
+    let special = [-0.0, f32::MIN_POSITIVE / 4.0, f32::MAX, f32::MIN, 1.0e-30];
+    let dir = tempfile::tempdir().unwrap();
+    for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+        let path = dir.path().join("bad.npy");
+        expect_err(write_array(&path, &[2], &[1.0, bad]), &path, &["1 value(s)", "[1]"]);
+        assert!(!path.exists());
+    }
     npy_round_trip::<f32>(
         "<f4",
         |i| special.get(i).copied().unwrap_or(i as f32 * 0.37 - 3.5),

@@ -145,7 +145,7 @@ pub fn check_trackable(volume: &Volume, materials: &Materials) -> Result<()> {
                 return Err(Error::setting(
                     "materials",
                     format!(
-                        "material {} ({}) in channel {c}: σt {} /mm over a {edge} mm voxel is an optical depth of \
+                        "material {} ({}) in channel {c}: σt {:e} /mm over a {edge} mm voxel is an optical depth of \
                          {tau:e} per voxel; the path tracer can follow at most {MAX_OPTICAL_DEPTH_PER_VOXEL:e}",
                         m.label,
                         m.name,
