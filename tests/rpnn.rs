@@ -130,7 +130,8 @@ fn bf16_precision_is_close_to_f32_or_refused_without_amx() {
     let prefix = d.join("st");
     let data = write_random_stencils(&prefix, 64, 24);
     let out = d.join("a.npy");
-    let args = ["--model", s(&d.join("m")), "--stencils", s(&prefix), "--precision", "bf16", "--quiet", "-o", s(&out)];
+    let model_dir = d.join("m");
+    let args = ["--model", s(&model_dir), "--stencils", s(&prefix), "--precision", "bf16", "--quiet", "-o", s(&out)];
     if !printvol::nn::amx::available() {
         assert_fails_cleanly(EXE, &args, "--precision (precision): bf16 inference needs Intel AMX", Some(&out));
         return;
