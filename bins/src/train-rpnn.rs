@@ -176,7 +176,20 @@ fn given_settings(args: &Args) -> Vec<&'static str> {
     given
 }
 
+/// Runs; a model folder this run created and that failed before its first checkpoint is removed
+/// (nothing left behind). Once a checkpoint exists the folder stays: it can be resumed.
 fn run(args: &Args) -> Result<()> {
+    let mut created = None;
+    let result = run_into(args, &mut created);
+    if let (Err(_), Some(out)) = (&result, created)
+        && !out.join(CHECKPOINT_DIR).exists()
+    {
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    result
+}
+
+fn run_into(args: &Args, created: &mut Option<PathBuf>) -> Result<()> {
     let log = Log::new("train-rpnn", args.quiet.quiet);
     let requested = requested_options(args)?;
     requested.check()?;
@@ -314,6 +327,9 @@ fn run(args: &Args) -> Result<()> {
         "load_seconds": round3(load_s), "fingerprint": identity.fingerprint,
     });
 
+    if !out.exists() {
+        *created = Some(out.clone());
+    }
     std::fs::create_dir_all(&out).map_err(|e| Error::io(&out, e))?;
     let log_path = out.join("log.jsonl");
     let file = std::fs::OpenOptions::new()
