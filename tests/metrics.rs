@@ -439,7 +439,7 @@ fn bad_input_fails_cleanly_without_output() {
     let shape = case("shape.npy", &|p| write_array(p, &[3, 4], &[0.5f32; 12]).unwrap());
     let mut with_nan = vec![0.5f32; 12];
     with_nan[7] = f32::NAN;
-    let nan = case("nan.npy", &|p| write_array(p, &[4, 3], &with_nan).unwrap());
+    let nan = case("nan.npy", &|p| common::write_f32_npy_unchecked(p, &[4, 3], &with_nan));
     let f64s = case("f64.npy", &|p| write_array(p, &[4, 3], &[0.5f64; 12]).unwrap());
     let missing = d.join("missing.npy");
     let text = case("text.npy", &|p| std::fs::write(p, "not an array").unwrap());

@@ -444,7 +444,7 @@ fn compare_and_sides_fail_with_exit_1_naming_the_file() {
     let short = d.join("short.npy");
     write_array(&short, &[2, 3], &[0.5f32; 6]).unwrap();
     let nan = d.join("nan.npy");
-    write_array(&nan, &[3, 3], &[0.5f32, f32::NAN, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5]).unwrap();
+    common::write_f32_npy_unchecked(&nan, &[3, 3], &[0.5f32, f32::NAN, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5]);
     let far = d.join("far.npy");
     write_array(&far, &[3, 3], &[3i32, 0, 0, 0, 0, 0, 0, 0, 0]).unwrap();
     let spec = |label: &str, p: &Path| format!("{label}={}", s(p));

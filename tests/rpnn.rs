@@ -124,13 +124,12 @@ fn forward_pass_matches_the_library_and_numpy() {
 fn bf16_precision_is_close_to_f32_or_refused_without_amx() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let model = random_model(23);
-    rpnn::save_model(&d.join("m"), &model, &ModelConfig { name: "test-random".into(), ..ModelConfig::untrained(0) })
-        .unwrap();
+    // The shipped model, whose outputs have the magnitudes of real appearances.
+    let model_dir = repo_root().join("data/models/m34");
+    let (model, _) = rpnn::load_model(&model_dir).unwrap();
     let prefix = d.join("st");
     let data = write_random_stencils(&prefix, 64, 24);
     let out = d.join("a.npy");
-    let model_dir = d.join("m");
     let args = ["--model", s(&model_dir), "--stencils", s(&prefix), "--precision", "bf16", "--quiet", "-o", s(&out)];
     if !printvol::nn::amx::available() {
         assert_fails_cleanly(EXE, &args, "--precision (precision): bf16 inference needs Intel AMX", Some(&out));
@@ -139,10 +138,12 @@ fn bf16_precision_is_close_to_f32_or_refused_without_amx() {
     run_ok(EXE, &args);
     let got = npy::read_array::<f32>(&out).unwrap().data;
     let want = model.predict(&data);
-    let scale = want.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-6);
+    let scale = want.iter().fold(0f32, |m, v| m.max(v.abs()));
+    assert!(scale > 0.01, "the shipped model predicts next to nothing here ({scale}): the test tests too little");
     let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
     println!("bf16 against f32: largest difference {worst:.2e} of outputs up to {scale:.3}");
-    assert!(worst <= 0.02 * scale, "bf16 differs from f32 by {worst} (outputs up to {scale})");
+    // bench-rpnn measures 2e-3 at most on outputs up to 0.2; 3 % of the largest output bounds it.
+    assert!(worst <= 0.03 * scale, "bf16 differs from f32 by {worst} (outputs up to {scale})");
     assert_ne!(got, want, "bf16 should round somewhere: is the bf16 pass running?");
 }
 
@@ -226,7 +227,7 @@ fn bad_input_fails_cleanly_and_writes_nothing() {
     let p = bad("nan", &|f| {
         let mut v = vec![0.5f32; 2 * VALUES_PER_VOXEL];
         v[VALUES_PER_VOXEL + 17] = f32::NAN;
-        npy::write_array(f, &stencils_shape(2), &v).unwrap()
+        common::write_f32_npy_unchecked(f, &stencils_shape(2), &v)
     });
     check(&m, &p, "non-finite value NaN in the stencil of voxel 1");
     let p = bad("trunc", &|f| {

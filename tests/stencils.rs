@@ -404,7 +404,7 @@ fn bad_input_fails_cleanly_and_writes_nothing() {
     run(bad, "small.npy");
     let mut nan = vec![0f32; 3 * 9 * 8 * 5 * 6 * 2];
     nan[1234] = f32::NAN;
-    npy::write_array(&d.join("nan.npy"), &[3, 9, 8, 5, 6, 2], &nan).unwrap();
+    common::write_f32_npy_unchecked(&d.join("nan.npy"), &[3, 9, 8, 5, 6, 2], &nan);
     let mut bad = args.clone();
     bad.extend(["--pyramid".into(), s(&d.join("nan.npy")).into()]);
     run(bad, "nan.npy");

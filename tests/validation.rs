@@ -57,23 +57,6 @@ fn save(dir: &Path, name: &str, volume: &Volume) -> PathBuf {
     path
 }
 
-/// A little-endian float32 `.npy` (written by hand, so that it may hold NaN).
-fn write_f32_npy(path: &Path, shape: &[usize], data: &[f32]) {
-    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
-    let tuple = if dims.len() == 1 { format!("({},)", dims[0]) } else { format!("({})", dims.join(", ")) };
-    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {tuple}, }}");
-    while (10 + header.len() + 1) % 64 != 0 {
-        header.push(' ');
-    }
-    header.push('\n');
-    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
-    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    bytes.extend_from_slice(header.as_bytes());
-    for v in data {
-        bytes.extend_from_slice(&v.to_le_bytes());
-    }
-    std::fs::write(path, bytes).unwrap();
-}
 
 #[test]
 fn implausible_voxel_sizes_are_refused_where_the_volume_is_loaded() {
@@ -206,7 +189,7 @@ fn empty_work_and_outputs_over_inputs_are_refused() {
     let lonely = dir.path().join("lonely");
     let shape = printvol::stencil::stencils_shape(1);
     let n: usize = shape.iter().product();
-    write_f32_npy(&dir.path().join("lonely_stencils.npy"), &shape, &vec![0.0; n]);
+    common::write_f32_npy_unchecked(&dir.path().join("lonely_stencils.npy"), &shape, &vec![0.0; n]);
     let err = printvol::stencil::StencilReader::open(&lonely).err().expect("a missing companion must be an error");
     let message = err.to_string();
     assert!(message.contains("lonely_positions.npy") && message.contains("missing"), "{message}");
@@ -222,7 +205,7 @@ fn a_pyramid_holding_nan_is_not_drawn() {
     data[first] = f32::NAN;
     data[first + 40] = f32::INFINITY;
     let pyramid = dir.path().join("p.npy");
-    write_f32_npy(&pyramid, &shape, &data);
+    common::write_f32_npy_unchecked(&pyramid, &shape, &data);
     let png = dir.path().join("slice.png");
     refused(
         PICTURE,

@@ -619,7 +619,7 @@ fn bad_input_fails_cleanly() {
     write_array(&d("p64.npy"), &[10, 3], &vec![1i64; 30]).unwrap();
     let mut nan = vec![0.5f32; 30];
     nan[17] = f32::NAN;
-    write_array(&d("nan.npy"), &[10, 3], &nan).unwrap();
+    common::write_f32_npy_unchecked(&d("nan.npy"), &[10, 3], &nan);
     let mut negative = positions.clone();
     negative[4][1] = -1;
     write_positions(&d("neg.npy"), &negative);
