@@ -16,6 +16,7 @@ use printvol::materials::Materials;
 use printvol::metrics::color::{delta_e2000_linear_rgb, linear_to_srgb};
 use printvol::metrics::report::MetricsRecord;
 use printvol::metrics::stats::GroupMetrics;
+use printvol::repnet::train::TrainingDone;
 use printvol::transport::{RenderReport, RenderSettings, RenderSidecar};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
@@ -187,16 +188,32 @@ fn build_full(root: &Path) -> Full {
     write_d(&dir, &syn, &pos, SPP, T_D);
     write_pyramid_sidecar(&dir, PYRAMID_S);
     let cdir = dir.join("config-c");
+    // train-repnet's last line, through the one type its writer and compare share.
+    let done = |epochs: f64, seconds: f64| {
+        serde_json::to_string(&TrainingDone {
+            event: TrainingDone::EVENT.into(),
+            steps: 1,
+            samples: 1,
+            epochs,
+            seconds,
+            samples_per_s: 1.0,
+            loss: 0.1,
+            psnr: vec![Some(30.0); 9],
+            nrmse: vec![0.01; 9],
+            region_nrmse: None,
+        })
+        .unwrap()
+    };
     for ch in 0..3 {
         let rdir = cdir.join("repnet").join(ch.to_string());
         std::fs::create_dir_all(&rdir).unwrap();
         // An earlier run's done, the last run's progress and done, then a line cut short.
         let log = format!(
             "{}\n{}\n{}\n{}\n{{\"event\":\"pro",
-            json!({"event": "done", "epochs": 1.0, "seconds": 1.0}),
+            done(1.0, 1.0),
             json!({"event": "start", "epochs": 100}),
             json!({"event": "progress", "epoch": 3.0}),
-            json!({"event": "done", "epochs": 12.5 + ch as f64, "seconds": 10.0 + ch as f64}),
+            done(12.5 + ch as f64, 10.0 + ch as f64),
         );
         std::fs::write(rdir.join("log.jsonl"), log).unwrap();
     }

@@ -685,7 +685,7 @@ fn bad_input_fails_cleanly() {
         "-o".into(),
         o.clone(),
     ];
-    run(unpositioned, "v.npy", "need --positions");
+    run(unpositioned, "v.npy", "need their positions");
     let mut per_channel = sparse("s.npy", "p.npy");
     per_channel.push("--per-channel".into());
     run(per_channel, "--per-channel", "3-component");

@@ -5,7 +5,7 @@ use printvol::io::atomic::OutputFolder;
 use printvol::io::npy::{read_array_shaped, write_array};
 use printvol::log::{Log, run_tool_naming};
 use printvol::repnet::data::{Channel, image_data, pyramid_data};
-use printvol::repnet::train::{LevelMetrics, level_metrics, subsample};
+use printvol::repnet::train::{LevelMetrics, TrainingDone, level_metrics, subsample};
 use printvol::repnet::{Config, Domain, GridData, Model, SamplePlan, TrainOptions, stencil_region, train};
 use printvol::surface::Positions;
 use printvol::{Error, Result};
@@ -232,11 +232,7 @@ fn run_training(
     };
     let summary = train(&mut model, &data, &options, &log, &mut sink)?;
     model.save(out)?;
-    let record = json!({"event": "done", "steps": summary.steps, "samples": summary.samples, "epochs": summary.epochs,
-        "seconds": summary.seconds, "samples_per_s": summary.samples_per_s, "loss": summary.final_loss,
-        "psnr": summary.levels.iter().map(|m| m.psnr).collect::<Vec<_>>(),
-        "nrmse": summary.levels.iter().map(|m| m.nrmse).collect::<Vec<_>>(),
-        "region_nrmse": summary.region_levels.as_ref().map(|r| r.iter().map(|m| m.nrmse).collect::<Vec<_>>())});
+    let record = serde_json::to_value(TrainingDone::of(&summary)).map_err(|e| Error::invalid(e.to_string()))?;
     sink(&record)?;
     log.event("done", record);
     let _ = std::fs::remove_dir_all(out.join("checkpoint"));

@@ -8,11 +8,11 @@ use crate::filters::pyramid::PyramidSidecar;
 use crate::io::json::read_json;
 use crate::io::npy::{read_array, read_array_shaped};
 use crate::metrics::report::MetricsRecord;
+use crate::repnet::train::TrainingDone;
 use crate::surface::Positions;
 use crate::transport::RenderSidecar;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -301,20 +301,15 @@ fn read_run(dir: &Path, c: Config, pyramid_seconds: Option<f64>, notes: &mut Vec
                 continue;
             }
             let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-            // The last `done` line; a line cut short by an interrupted run is skipped.
-            let done = text
-                .lines()
-                .rev()
-                .filter_map(|l| serde_json::from_str::<Value>(l).ok())
-                .find(|v| v.get("event").and_then(Value::as_str) == Some("done"));
+            let done = TrainingDone::last_in(&path, &text)?;
             if done.is_none() {
                 notes.push(format!(
                     "{} has no \"done\" event: channel {channel}'s training did not finish",
                     path.display()
                 ));
             }
-            let get = |key: &str| done.as_ref().and_then(|d| d.get(key)).and_then(Value::as_f64);
-            trainings.push(RepnetTraining { channel, epochs: get("epochs"), seconds: get("seconds") });
+            let (epochs, seconds) = (done.as_ref().map(|d| d.epochs), done.as_ref().map(|d| d.seconds));
+            trainings.push(RepnetTraining { channel, epochs, seconds });
         }
         run.repnet = Some(trainings);
     }

@@ -131,6 +131,63 @@ pub struct TrainSummary {
     pub region_levels: Option<Vec<LevelMetrics>>,
 }
 
+/// The last line of a representation network's `log.jsonl`, written when its training finished
+/// (`train-repnet`), and read back by `compare` for Config C's training epochs and time.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrainingDone {
+    /// Always `"done"`: the other lines of the log are progress and evaluation events.
+    pub event: String,
+    pub steps: u64,
+    pub samples: u64,
+    pub epochs: f64,
+    pub seconds: f64,
+    pub samples_per_s: f64,
+    pub loss: f64,
+    /// PSNR per level (`null` where the level is reproduced exactly).
+    pub psnr: Vec<Option<f64>>,
+    pub nrmse: Vec<f64>,
+    /// Per level over the stencil region, when the plan has one.
+    pub region_nrmse: Option<Vec<f64>>,
+}
+
+impl TrainingDone {
+    pub const EVENT: &str = "done";
+
+    pub fn of(summary: &TrainSummary) -> TrainingDone {
+        TrainingDone {
+            event: Self::EVENT.into(),
+            steps: summary.steps,
+            samples: summary.samples,
+            epochs: summary.epochs,
+            seconds: summary.seconds,
+            samples_per_s: summary.samples_per_s,
+            loss: summary.final_loss,
+            psnr: summary.levels.iter().map(|m| Some(m.psnr).filter(|p| p.is_finite())).collect(),
+            nrmse: summary.levels.iter().map(|m| m.nrmse).collect(),
+            region_nrmse: summary.region_levels.as_ref().map(|r| r.iter().map(|m| m.nrmse).collect()),
+        }
+    }
+
+    /// The last `done` line of a log's text; a line cut short by an interrupted run is skipped,
+    /// a whole `done` line that is not this record is an error.
+    pub fn last_in(log: &std::path::Path, text: &str) -> Result<Option<TrainingDone>> {
+        #[derive(serde::Deserialize)]
+        struct Event {
+            event: Option<String>,
+        }
+        let lines: Vec<&str> = text.lines().collect();
+        for (i, line) in lines.iter().enumerate().rev() {
+            let Ok(Event { event }) = serde_json::from_str::<Event>(line) else { continue };
+            if event.as_deref() == Some(Self::EVENT) {
+                return serde_json::from_str(line)
+                    .map(Some)
+                    .map_err(|e| Error::format(log, format!("line {}: not a finished training's record: {e}", i + 1)));
+            }
+        }
+        Ok(None)
+    }
+}
+
 /// Eq. 1.15 with ε_min = ε_max/100 and `restarts` warm restarts over `progress` ∈ [0, 1].
 pub fn learning_rate(max: f64, progress: f64, restarts: usize) -> f64 {
     let min = max / 100.0;
@@ -628,5 +685,33 @@ mod tests {
         assert!((learning_rate(1.0, 0.5, 1) - 1.0).abs() < 1e-12);
         assert!((learning_rate(1.0, 0.25, 1) - 0.505).abs() < 1e-12);
         assert!((learning_rate(1.0, 1.0, 1) - 0.01).abs() < 1e-12);
+    }
+}
+
+#[cfg(test)]
+mod done_record_tests {
+    use super::TrainingDone;
+    use std::path::Path;
+
+    #[test]
+    fn the_last_done_line_is_read_and_a_cut_line_skipped() {
+        let done = TrainingDone {
+            event: "done".into(),
+            steps: 10,
+            samples: 100,
+            epochs: 1.5,
+            seconds: 2.0,
+            samples_per_s: 50.0,
+            loss: 0.1,
+            psnr: vec![Some(30.0), None],
+            nrmse: vec![0.01, 0.0],
+            region_nrmse: None,
+        };
+        let line = serde_json::to_string(&done).unwrap();
+        let text = format!("{{\"event\":\"progress\",\"epoch\":1}}\n{line}\n{{\"event\":\"do");
+        assert_eq!(TrainingDone::last_in(Path::new("log.jsonl"), &text).unwrap(), Some(done));
+        assert_eq!(TrainingDone::last_in(Path::new("log.jsonl"), "{\"event\":\"progress\"}\n").unwrap(), None);
+        let e = TrainingDone::last_in(Path::new("log.jsonl"), "{\"event\":\"done\",\"steps\":1}\n").unwrap_err();
+        assert!(e.to_string().contains("log.jsonl: line 1") && e.to_string().contains("samples"), "{e}");
     }
 }

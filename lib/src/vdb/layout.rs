@@ -76,7 +76,7 @@ impl Layout {
                 check_fit([z, y, x]).map(|()| Layout::Pyramid { shape: [z, y, x], levels: l })
             }
             [_] | [_, _] => {
-                Err(Error::format(values, format!("values of shape {shape:?} need --positions (N, 3) int32")))
+                Err(Error::format(values, format!("values of shape {shape:?} need their positions, an (N, 3) int32 array")))
             }
             _ => Err(Error::format(
                 values,
