@@ -48,7 +48,8 @@ pub struct FieldSelection {
 }
 
 /// The voxel size (z, y, x) in mm for a pyramid: from `shape_like` (a volume), else from the
-/// pyramid's JSON settings (`voxel_size_mm_xyz`, as blur-pyramid writes them), else cubic.
+/// pyramid's sidecar (blur-pyramid's [`PyramidSidecar`](crate::filters::pyramid::PyramidSidecar)),
+/// else cubic.
 fn pyramid_voxel_size(pyramid: &Path, shape_like: Option<&Path>, shape: [usize; 3]) -> Result<[f64; 3]> {
     if let Some(path) = shape_like {
         let volume = super::view::load_volume(path)?;
@@ -62,11 +63,8 @@ fn pyramid_voxel_size(pyramid: &Path, shape_like: Option<&Path>, shape: [usize; 
     }
     let settings = pyramid.with_extension("json");
     if settings.exists() {
-        let value: serde_json::Value = read_json(&settings)?;
-        if let Some(v) = value.get("voxel_size_mm_xyz").and_then(|v| serde_json::from_value::<[f64; 3]>(v.clone()).ok())
-        {
-            return Ok([v[2], v[1], v[0]]);
-        }
+        let [x, y, z] = read_json::<crate::filters::pyramid::PyramidSidecar>(&settings)?.voxel_size_mm_xyz;
+        return Ok([z, y, x]);
     }
     Ok([1.0; 3])
 }
