@@ -80,6 +80,7 @@ fn write_d(dir: &Path, syn: &Synthetic, pos: &[i32], spp: u32, seconds: f64) {
         settings: RenderSettings { spp, ..RenderSettings::default() },
         report: RenderReport { seconds: seconds - 0.5, ..RenderReport::default() },
         quantity: RenderSidecar::QUANTITY.into(),
+        shard: None,
     };
     write_json(&d.join("appearance.json"), &sidecar).unwrap();
 }

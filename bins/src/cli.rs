@@ -63,3 +63,16 @@ pub fn refuse_output_over_input(outputs: &[&std::path::Path], inputs: &[&std::pa
     }
     Ok(())
 }
+
+/// `--shard i/n` of the tools that can do one slice of their work (issue 13 item 3).
+#[derive(Args, Debug, Clone, Copy, Default)]
+pub struct ShardArg {
+    /// Do only shard i of n (0 <= i < n): the i-th of n contiguous, balanced slices of the rows;
+    /// merge-shards joins the n outputs into what one run writes.
+    #[arg(long, value_name = "i/n", value_parser = parse_shard)]
+    pub shard: Option<printvol::io::shard::Shard>,
+}
+
+fn parse_shard(s: &str) -> Result<printvol::io::shard::Shard, String> {
+    s.parse().map_err(|e: printvol::Error| e.to_string())
+}

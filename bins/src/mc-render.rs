@@ -5,10 +5,10 @@ use printvol::io::npy::read_array_shaped;
 use printvol::log::{Log, run_tool_naming};
 use printvol::materials::Materials;
 use printvol::surface::{FaceSet, Positions, exposed_by_flood};
-use printvol::transport::{RenderSettings, RenderSidecar, render, write_appearance};
+use printvol::transport::{RenderSettings, RenderSidecar, ShardOf, render, write_appearance};
 use printvol::volume::Volume;
 use printvol::{Error, Result};
-use printvol_bins::{MaterialsArg, QuietArg, SeedArg};
+use printvol_bins::{MaterialsArg, QuietArg, SeedArg, ShardArg};
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -19,6 +19,8 @@ use std::path::PathBuf;
 /// OUT.json with the settings and the path statistics, all four or none. OUT.stderr.npy is inf
 /// where a channel has fewer than 2 samples. Refuses a material whose optical depth per voxel is
 /// over 1e4, and a --time-budget that is not positive; the budget is checked inside long paths.
+/// With --shard i/n it renders only that slice of the rows of --positions (and --faces), writes
+/// the same four files for it, and its OUT.json records the shard; merge-shards joins them.
 #[derive(Parser)]
 #[command(version, about = "Monte Carlo volumetric path tracing of a printed volume's surface appearance")]
 struct Args {
@@ -54,6 +56,8 @@ struct Args {
     #[arg(long, default_value_t = 0.3)]
     supervoxel_mm: f64,
     #[command(flatten)]
+    shard: ShardArg,
+    #[command(flatten)]
     quiet: QuietArg,
     #[arg(short, long)]
     output: PathBuf,
@@ -65,8 +69,9 @@ fn main() -> std::process::ExitCode {
         let log = Log::new("mc-render", args.quiet.quiet);
         let materials = Materials::load_or_default(args.materials.materials.as_deref())?;
         let volume = Volume::load_checked(&args.volume, &materials)?;
-        let positions = Positions::read(&args.positions, Some(volume.shape))?.rows;
-        let faces: Vec<u8> = match &args.faces {
+        let mut positions = Positions::read(&args.positions, Some(volume.shape))?.rows;
+        let total = positions.len();
+        let mut faces: Vec<u8> = match &args.faces {
             Some(path) => read_array_shaped::<u8>(path, &[Some(positions.len())])?.data,
             None => {
                 let exposed = exposed_by_flood(&volume, FaceSet::ALL);
@@ -76,6 +81,14 @@ fn main() -> std::process::ExitCode {
         if let Some(bad) = faces.iter().position(|&f| f & 0b11_1111 == 0) {
             let source = args.faces.as_deref().unwrap_or(&args.positions);
             return Err(Error::format(source, format!("voxel {bad} {:?} has no exposed face", positions[bad])));
+        }
+        // A shard renders its slice of the rows; each voxel's random streams are keyed by its
+        // position (transport::render), so its result is the one of the unsharded run.
+        let shard = args.shard.shard.map(|shard| ShardOf { shard, total });
+        if let Some(of) = shard {
+            let rows = of.shard.range(total);
+            positions = positions[rows.clone()].to_vec();
+            faces = faces[rows].to_vec();
         }
         let settings = RenderSettings {
             spp: args.spp,
@@ -87,14 +100,17 @@ fn main() -> std::process::ExitCode {
             time_budget_s: args.time_budget,
             ..Default::default()
         };
-        log.event("start", json!({"volume": args.volume, "voxels": positions.len(), "settings": settings}));
+        log.event(
+            "start",
+            json!({"volume": args.volume, "voxels": positions.len(), "shard": shard, "settings": settings}),
+        );
         let bar = log.progress(positions.len() as u64 * 3 * args.spp as u64, "samples");
         let appearance = render(&volume, &materials, &positions, &faces, &settings, &|done, err| {
             bar.set_position(done);
             bar.set_message(format!("mean stderr {err:.4}"));
         })?;
         bar.finish_and_clear();
-        write_outputs(&args, &appearance, &settings)?;
+        write_outputs(&args, &appearance, &settings, shard)?;
         let r = &appearance.report;
         let collisions = r.real_collisions + r.null_collisions;
         log.event("done", json!({
@@ -107,7 +123,12 @@ fn main() -> std::process::ExitCode {
     })
 }
 
-fn write_outputs(args: &Args, a: &printvol::transport::Appearance, settings: &RenderSettings) -> Result<()> {
+fn write_outputs(
+    args: &Args,
+    a: &printvol::transport::Appearance,
+    settings: &RenderSettings,
+    shard: Option<ShardOf>,
+) -> Result<()> {
     let sidecar = RenderSidecar {
         tool: "mc-render".into(),
         volume: args.volume.clone(),
@@ -117,6 +138,7 @@ fn write_outputs(args: &Args, a: &printvol::transport::Appearance, settings: &Re
         settings: settings.clone(),
         report: a.report.clone(),
         quantity: RenderSidecar::QUANTITY.into(),
+        shard,
     };
     write_appearance(&args.output, a, &sidecar)
 }

@@ -7,4 +7,5 @@ pub mod discrete;
 pub mod json;
 pub mod npy;
 pub mod png;
+pub mod shard;
 pub mod tensors;

@@ -16,5 +16,5 @@ pub mod output;
 pub mod render;
 pub mod walk;
 
-pub use output::write_appearance;
-pub use render::{Appearance, RenderReport, RenderSettings, RenderSidecar, render};
+pub use output::{merge_appearance_shards, write_appearance};
+pub use render::{Appearance, RenderReport, RenderSettings, RenderSidecar, ShardOf, render};

@@ -4,11 +4,11 @@
 //! than 2 samples (`--spp 1`, or a time budget that ran out in the first pass); that file alone
 //! may hold inf, none may hold NaN.
 
-use super::render::{Appearance, RenderSidecar};
-use crate::Result;
+use super::render::{Appearance, RenderReport, RenderSidecar};
 use crate::io::atomic::Transaction;
-use crate::io::json::write_json_in;
-use crate::io::npy::{Finite, write_array_in};
+use crate::io::json::{read_json, write_json_in};
+use crate::io::npy::{Finite, read_array_shaped, write_array_in};
+use crate::{Error, Result};
 use std::path::{Path, PathBuf};
 
 /// `OUT.npy` → `OUT.<suffix>` in the same folder (`suffix` e.g. "stderr.npy").
@@ -31,6 +31,94 @@ pub fn write_appearance(output: &Path, appearance: &Appearance, sidecar: &Render
     write_json_in(&mut tx, &output.with_extension("json"), sidecar)?;
     write_array_in(&mut tx, output, &[n, 3], &flat(&appearance.mean), Finite::Required)?;
     tx.commit()
+}
+
+/// Joins the shards `parts` of one mc-render run (`--shard 0/n` … `(n-1)/n`, in that order) into
+/// `output` and its side files, exactly as the unsharded run writes them: the rows concatenated,
+/// the sidecar without a shard and with the report's counters and seconds summed (the longest path
+/// the longest of any shard, stopped by the time budget if any shard was). Refuses, naming the
+/// file, a part that is not a shard, shards of another count or out of order, of a different
+/// run (volume, positions, faces, materials, settings), or whose rows are not its shard's slice.
+pub fn merge_appearance_shards(parts: &[PathBuf], output: &Path) -> Result<RenderSidecar> {
+    let Some(first_part) = parts.first() else {
+        return Err(Error::invalid("no shards to merge"));
+    };
+    let mut merged: Option<RenderSidecar> = None;
+    let mut all = Appearance { mean: vec![], stderr: vec![], samples: vec![], report: RenderReport::default() };
+    let mut report = RenderReport::default();
+    for (k, part) in parts.iter().enumerate() {
+        let json = part.with_extension("json");
+        let sidecar: RenderSidecar = read_json(&json)?;
+        let Some(of) = sidecar.shard else {
+            return Err(Error::format(&json, "not a shard: its run has no --shard i/n"));
+        };
+        if of.shard.count != parts.len() {
+            return Err(Error::format(
+                &json,
+                format!("shard {} is one of {}, but {} shards are merged", of.shard, of.shard.count, parts.len()),
+            ));
+        }
+        if of.shard.index != k {
+            return Err(Error::format(
+                &json,
+                format!("shard {} is given in place {k}: the shards must be 0/n … (n-1)/n in order", of.shard),
+            ));
+        }
+        if let Some(m) = &merged {
+            let differs = [
+                ("tool", sidecar.tool != m.tool),
+                ("volume", sidecar.volume != m.volume),
+                ("positions", sidecar.positions != m.positions),
+                ("faces", sidecar.faces != m.faces),
+                ("materials", sidecar.materials != m.materials),
+                ("settings", sidecar.settings != m.settings),
+                ("quantity", sidecar.quantity != m.quantity),
+                ("number of surface voxels", m.shard.map(|b| b.total) != Some(of.total)),
+                ("Fresnel reflectance", sidecar.report.diffuse_fresnel_external != m.report.diffuse_fresnel_external),
+                ("majorant super-voxels", sidecar.report.pure_supervoxel_fraction != m.report.pure_supervoxel_fraction),
+            ];
+            if let Some((what, _)) = differs.iter().find(|(_, d)| *d) {
+                return Err(Error::format(
+                    &json,
+                    format!("{what} not as in the first shard {}: not shards of one run", first_part.display()),
+                ));
+            }
+        }
+        let rows = of.shard.range(of.total).len();
+        let mean = read_array_shaped::<f32>(part, &[Some(rows), Some(3)])?.data;
+        let stderr = read_array_shaped::<f32>(&side_path(part, "stderr.npy"), &[Some(rows), Some(3)])?.data;
+        let samples_path = side_path(part, "samples.npy");
+        let samples = read_array_shaped::<i32>(&samples_path, &[Some(rows), Some(3)])?.data;
+        if let Some(bad) = samples.iter().position(|&s| s < 0) {
+            return Err(Error::format(&samples_path, format!("negative sample count at row {}", bad / 3)));
+        }
+        let triples = |v: &[f32]| v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect::<Vec<_>>();
+        all.mean.extend(triples(&mean));
+        all.stderr.extend(triples(&stderr));
+        all.samples.extend(samples.chunks_exact(3).map(|c| [c[0] as u32, c[1] as u32, c[2] as u32]));
+        let r = &sidecar.report;
+        report.paths += r.paths;
+        report.real_collisions += r.real_collisions;
+        report.null_collisions += r.null_collisions;
+        report.interface_hits += r.interface_hits;
+        report.voxel_steps += r.voxel_steps;
+        report.longest_path = report.longest_path.max(r.longest_path);
+        for (sum, e) in report.escaped_by_face.iter_mut().zip(r.escaped_by_face) {
+            *sum += e;
+        }
+        report.absorbed += r.absorbed;
+        report.seconds += r.seconds;
+        report.stopped_by_time_budget |= r.stopped_by_time_budget;
+        report.diffuse_fresnel_external = r.diffuse_fresnel_external;
+        report.pure_supervoxel_fraction = r.pure_supervoxel_fraction;
+        merged.get_or_insert(sidecar);
+    }
+    let mut sidecar = merged.expect("at least one shard");
+    sidecar.shard = None;
+    sidecar.report = report.clone();
+    all.report = report;
+    write_appearance(output, &all, &sidecar)?;
+    Ok(sidecar)
 }
 
 #[cfg(test)]
@@ -65,6 +153,7 @@ mod tests {
             settings: RenderSettings::default(),
             report: RenderReport::default(),
             quantity: RenderSidecar::QUANTITY.into(),
+            shard: None,
         };
         write_appearance(&out, &appearance, &sidecar).unwrap();
         let mean = read_array::<f32>(&out).unwrap();

@@ -15,6 +15,7 @@
 use super::medium::{Medium, clearance_map};
 use super::optics::{diffuse_fresnel_external, fresnel, refract_at_axis_face, rotate_about, sample_azimuth};
 use super::walk::{Deadline, Fate, WalkStats, walk};
+use crate::io::shard::Shard;
 use crate::materials::{CHANNELS, Materials};
 use crate::rng::Pcg32;
 use crate::volume::Volume;
@@ -120,6 +121,18 @@ pub struct RenderSidecar {
     pub report: RenderReport,
     /// What each value is.
     pub quantity: String,
+    /// The slice of --positions this run rendered (`mc-render --shard i/n`); absent for a whole run
+    /// and for the merge of all shards.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<ShardOf>,
+}
+
+/// A shard `i/n` of a run over `total` rows: it covers `shard.range(total)`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ShardOf {
+    pub shard: Shard,
+    /// Rows of the whole work (surface voxels in --positions).
+    pub total: usize,
 }
 
 impl RenderSidecar {

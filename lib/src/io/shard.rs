@@ -1,0 +1,110 @@
+//! A shard of a run's work: `i/n`, the i-th of n contiguous, balanced slices of the rows
+//! `0..total` (issue 13 item 3). The first `total % n` shards take one row more, so the slices of
+//! `0/n` … `(n-1)/n` concatenated in order are `0..total` exactly, and the split depends on
+//! nothing but `total` and `n`.
+
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::ops::Range;
+use std::str::FromStr;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Shard {
+    /// Which slice, 0-based: `0 <= index < count`.
+    pub index: usize,
+    /// How many slices the work is cut into, at least 1.
+    pub count: usize,
+}
+
+impl Shard {
+    /// The whole work as one shard, `0/1`.
+    pub const WHOLE: Shard = Shard { index: 0, count: 1 };
+
+    /// `index/count`, refused unless `count >= 1` and `index < count`.
+    pub fn new(index: usize, count: usize) -> Result<Shard> {
+        if count == 0 {
+            return Err(Error::setting("shard", format!("{index}/{count}: the number of shards must be at least 1")));
+        }
+        if index >= count {
+            return Err(Error::setting(
+                "shard",
+                format!("{index}/{count}: the shard index must be below the number of shards (0 to {})", count - 1),
+            ));
+        }
+        Ok(Shard { index, count })
+    }
+
+    /// The rows of `0..total` that this shard covers.
+    pub fn range(&self, total: usize) -> Range<usize> {
+        let (n, i) = (self.count, self.index);
+        let base = total / n;
+        let extra = total % n;
+        let start = i * base + i.min(extra);
+        let len = base + usize::from(i < extra);
+        start..start + len
+    }
+}
+
+impl fmt::Display for Shard {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+impl FromStr for Shard {
+    type Err = Error;
+
+    /// Parses `i/n`, e.g. `0/4`.
+    fn from_str(s: &str) -> Result<Shard> {
+        let bad = || Error::setting("shard", format!("{s:?}: expected i/n with 0 <= i < n, e.g. 0/4"));
+        let (i, n) = s.trim().split_once('/').ok_or_else(bad)?;
+        let i: usize = i.trim().parse().map_err(|_| bad())?;
+        let n: usize = n.trim().parse().map_err(|_| bad())?;
+        Shard::new(i, n)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_parse_and_refuse_what_is_out_of_range() {
+        assert_eq!("2/5".parse::<Shard>().unwrap(), Shard { index: 2, count: 5 });
+        assert_eq!("0/1".parse::<Shard>().unwrap(), Shard::WHOLE);
+        assert_eq!(Shard { index: 3, count: 8 }.to_string(), "3/8");
+        for (spec, needle) in [
+            ("5/5", "the shard index must be below the number of shards (0 to 4)"),
+            ("0/0", "the number of shards must be at least 1"),
+            ("-1/3", "expected i/n"),
+            ("3", "expected i/n"),
+            ("a/b", "expected i/n"),
+            ("1/2/3", "expected i/n"),
+        ] {
+            let err = spec.parse::<Shard>().unwrap_err().to_string();
+            assert!(err.contains(needle), "{spec}: {err}");
+            assert!(err.starts_with("shard: "), "{err}");
+        }
+    }
+
+    #[test]
+    fn the_ranges_are_contiguous_balanced_and_cover_the_rows() {
+        for total in [0usize, 1, 2, 7, 10, 38_744] {
+            for count in 1..=9 {
+                let ranges: Vec<_> = (0..count).map(|i| Shard::new(i, count).unwrap().range(total)).collect();
+                assert_eq!(ranges[0].start, 0);
+                assert_eq!(ranges[count - 1].end, total);
+                for w in ranges.windows(2) {
+                    assert_eq!(w[0].end, w[1].start);
+                }
+                for (i, r) in ranges.iter().enumerate() {
+                    assert_eq!(r.len(), total / count + usize::from(i < total % count), "{i}/{count} of {total}");
+                }
+            }
+        }
+        assert_eq!(Shard::new(0, 3).unwrap().range(10), 0..4);
+        assert_eq!(Shard::new(1, 3).unwrap().range(10), 4..7);
+        assert_eq!(Shard::new(2, 3).unwrap().range(10), 7..10);
+    }
+}

@@ -1,0 +1,136 @@
+//! Sharded runs (issue 13 item 3): `mc-render --shard i/n` renders a slice of the surface voxels,
+//! and `merge-shards` joins the slices into exactly what one unsharded run writes.
+
+mod common;
+
+use common::*;
+use printvol::io::json::read_json;
+use printvol::transport::RenderSidecar;
+use std::path::{Path, PathBuf};
+
+const MAKE_VOLUMES: &str = env!("CARGO_BIN_EXE_make-volumes");
+const SURFACE: &str = env!("CARGO_BIN_EXE_surface-voxels");
+const RENDER: &str = env!("CARGO_BIN_EXE_mc-render");
+const MERGE: &str = env!("CARGO_BIN_EXE_merge-shards");
+
+const SIDE_FILES: [&str; 3] = ["a.npy", "a.stderr.npy", "a.samples.npy"];
+
+/// The `edge` test volume and its surface voxels in `dir`: (volume, positions, faces).
+fn edge_surface(dir: &Path) -> (String, String, String) {
+    let vols = dir.join("volumes");
+    run_ok(MAKE_VOLUMES, &["--only", "edge", "--out-dir", vols.to_str().unwrap(), "--quiet"]);
+    let surface = dir.join("surface");
+    let volume = vols.join("edge_discrete_volume.gz");
+    run_ok(SURFACE, &["--volume", volume.to_str().unwrap(), "-o", surface.to_str().unwrap(), "--quiet"]);
+    let s = |p: PathBuf| p.to_str().unwrap().to_string();
+    (s(volume), s(surface.join("positions.npy")), s(surface.join("faces.npy")))
+}
+
+/// mc-render at 4 spp into `dir/a.npy`, of `shard` if given, with `extra` flags.
+fn render(input: &(String, String, String), dir: &Path, shard: Option<&str>, extra: &[&str]) -> PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let out = dir.join("a.npy");
+    let mut args = vec!["--volume", &input.0, "--positions", &input.1, "--faces", &input.2, "--spp", "4", "--quiet"];
+    args.extend(["-o", out.to_str().unwrap()]);
+    if let Some(s) = shard {
+        args.extend(["--shard", s]);
+    }
+    args.extend(extra);
+    run_ok(RENDER, &args);
+    out
+}
+
+fn merge(parts: &[&Path], out: &Path) -> std::process::Output {
+    let mut args = vec!["--kind", "appearance", "--quiet", "-o", out.to_str().unwrap()];
+    args.extend(parts.iter().map(|p| p.to_str().unwrap()));
+    run_tool(MERGE, &args)
+}
+
+#[test]
+fn three_merged_shards_are_the_unsharded_run_byte_for_byte() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = edge_surface(dir.path());
+    let whole = render(&input, &dir.path().join("whole"), None, &[]);
+    let parts: Vec<PathBuf> =
+        (0..3).map(|i| render(&input, &dir.path().join(format!("s{i}")), Some(&format!("{i}/3")), &[])).collect();
+
+    // Each shard is its slice, and its sidecar records it.
+    let total = printvol::io::npy::read_array::<i32>(Path::new(&input.1)).unwrap().shape[0];
+    let mut rows = 0;
+    for (i, part) in parts.iter().enumerate() {
+        let sidecar: RenderSidecar = read_json(&part.with_extension("json")).unwrap();
+        let of = sidecar.shard.expect("a shard's sidecar records the shard");
+        assert_eq!((of.shard.index, of.shard.count, of.total), (i, 3, total));
+        let n = printvol::io::npy::read_array::<f32>(part).unwrap().shape[0];
+        assert_eq!(n, of.shard.range(total).len());
+        rows += n;
+    }
+    assert_eq!(rows, total);
+
+    let merged = dir.path().join("merged/a.npy");
+    std::fs::create_dir_all(merged.parent().unwrap()).unwrap();
+    let refs: Vec<&Path> = parts.iter().map(|p| p.as_path()).collect();
+    let out = merge(&refs, &merged);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for name in SIDE_FILES {
+        let a = std::fs::read(whole.with_file_name(name)).unwrap();
+        let b = std::fs::read(merged.with_file_name(name)).unwrap();
+        assert!(a == b, "{name}: the merge differs from the unsharded run");
+    }
+    let w: RenderSidecar = read_json(&whole.with_extension("json")).unwrap();
+    let m: RenderSidecar = read_json(&merged.with_extension("json")).unwrap();
+    assert_eq!(m.shard, None);
+    assert_eq!((&m.volume, &m.positions, &m.faces, &m.settings), (&w.volume, &w.positions, &w.faces, &w.settings));
+    let (wr, mr) = (&w.report, &m.report);
+    assert_eq!(
+        (mr.paths, mr.real_collisions, mr.null_collisions, mr.interface_hits, mr.voxel_steps),
+        (wr.paths, wr.real_collisions, wr.null_collisions, wr.interface_hits, wr.voxel_steps)
+    );
+    assert_eq!((mr.longest_path, mr.escaped_by_face, mr.absorbed), (wr.longest_path, wr.escaped_by_face, wr.absorbed));
+    let seconds: f64 =
+        parts.iter().map(|p| read_json::<RenderSidecar>(&p.with_extension("json")).unwrap().report.seconds).sum();
+    assert!((mr.seconds - seconds).abs() < 1e-9, "{} != {seconds}", mr.seconds);
+
+    // Bad merges are refused, naming the file, and leave no output.
+    let bad = dir.path().join("bad/a.npy");
+    std::fs::create_dir_all(bad.parent().unwrap()).unwrap();
+    let refused = |parts: &[&Path], needles: &[&str]| {
+        let out = merge(parts, &bad);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{parts:?} should be refused: {err}");
+        for n in needles {
+            assert!(err.contains(n), "{parts:?}: expected {n:?} in {err}");
+        }
+        assert!(std::fs::read_dir(bad.parent().unwrap()).unwrap().next().is_none(), "a refused merge left files");
+    };
+    let json = |p: &Path| p.with_extension("json").display().to_string();
+    refused(&[refs[1], refs[0], refs[2]], &[&json(refs[1]), "shard 1/3 is given in place 0"]);
+    refused(&refs[..2], &[&json(refs[0]), "one of 3, but 2 shards are merged"]);
+    refused(&[&whole], &[&json(&whole), "not a shard"]);
+    let other = render(&input, &dir.path().join("seed1"), Some("2/3"), &["--seed", "1"]);
+    refused(&[refs[0], refs[1], &other], &[&json(&other), "settings not as in the first shard"]);
+    refused(&[refs[0], refs[1], &merged], &[&json(&merged), "not a shard"]);
+    // The output may not be one of the inputs.
+    let out = merge(&refs, refs[2]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("refusing to overwrite an input"));
+}
+
+#[test]
+fn a_shard_out_of_range_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = edge_surface(dir.path());
+    let out = dir.path().join("a.npy");
+    for (spec, needle) in [
+        ("3/3", "the shard index must be below the number of shards"),
+        ("0/0", "the number of shards must be at least 1"),
+        ("1-3", "expected i/n"),
+    ] {
+        let args =
+            ["--volume", &input.0, "--positions", &input.1, "--spp", "1", "--shard", spec, "-o", out.to_str().unwrap()];
+        let res = run_tool(RENDER, &args);
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert!(!res.status.success() && err.contains(needle), "{spec}: {err}");
+        assert!(!out.exists());
+    }
+}
