@@ -15,13 +15,17 @@ RPNN_PRECISION ?= f32
 RPNN_PRECISION_SETTING := $(if $(filter-out f32,$(RPNN_PRECISION)), precision=$(RPNN_PRECISION))
 # The representation network of Config C: Table 5.8 for the complex sphere, Table 5.6 for the slabs.
 REPNET_CONFIG ?= data/configs/repnet/$(if $(filter sphere5mm9,$(VOLUME)),table-5.8,table-5.6).json
-# Seconds of training per channel. The thesis trained 15 epochs (slabs, 35 for colorchecker) and 100
-# (sphere, 525 min per channel) on a GPU; an epoch of ours is 7–25 M samples, hours on 2 cores, so
-# the budget is time: 2 minutes give the slabs a tenth of Table 5.9's error (docs/repnet.md), 5
-# minutes give the sphere's Table 5.8 network a quarter of it (REPORT.md).
-REPNET_BUDGET_full  := $(if $(filter sphere5mm9,$(VOLUME)),300,120)
-REPNET_BUDGET_draft := 5
-REPNET_BUDGET ?= $(REPNET_BUDGET_$(QUALITY))
+# Training samples per channel: a budget in samples, so that the same seed gives the same networks
+# on any machine and at any load (REPNET_TIME_BUDGET=S adds a limit in seconds, which does not).
+# The thesis trained 15 epochs (slabs, 35 for colorchecker) and 100 (sphere) on a GPU; an epoch of
+# ours is 7–25 M samples, hours on 2 cores. The counts take about as long as the former budgets in
+# seconds on this 2-core machine (docs/repnet.md): slabs 19,100 samples/s (Table 5.6 network,
+# --surface region, edge) × 120 s ≈ 2.3 M, the sphere 6,700 samples/s (Table 5.8) × 300 s ≈ 2.0 M;
+# draft about 5 s.
+REPNET_SAMPLES_full  := $(if $(filter sphere5mm9,$(VOLUME)),2000000,2300000)
+REPNET_SAMPLES_draft := $(if $(filter sphere5mm9,$(VOLUME)),32768,100000)
+REPNET_SAMPLES ?= $(REPNET_SAMPLES_$(QUALITY))
+REPNET_TIME_BUDGET ?=
 
 STAGE = $(BIN)/stage run --log $(@D)/stages.jsonl --name
 
@@ -41,12 +45,12 @@ $(RPNN_MODEL)/weights.safetensors:
 	@echo "no appearance model in $(RPNN_MODEL): train one (make rpnn-model) or give RPNN_MODEL=DIR"; exit 1
 
 # Each config's effective settings, kept in out/<v>/config-<x>/settings.txt (pipelines/foundation.mk:
-# settings-stamp), rewritten only when they change: a changed QUALITY, SPP, REPNET_BUDGET,
+# settings-stamp), rewritten only when they change: a changed QUALITY, SPP, REPNET_SAMPLES,
 # REPNET_CONFIG or RPNN_MODEL reruns the configs it concerns and no other. A retrained model or an
 # edited network config reruns them too.
 CONFIG_SETTINGS_a = quality=$(QUALITY) volume=$(VOLUME_FILE) rpnn_model=$(RPNN_MODEL)$(RPNN_PRECISION_SETTING)
 CONFIG_SETTINGS_b = $(CONFIG_SETTINGS_a)
-CONFIG_SETTINGS_c = $(CONFIG_SETTINGS_a) repnet_config=$(REPNET_CONFIG) repnet_budget=$(REPNET_BUDGET)
+CONFIG_SETTINGS_c = $(CONFIG_SETTINGS_a) repnet_config=$(REPNET_CONFIG) repnet_samples=$(REPNET_SAMPLES)$(if $(REPNET_TIME_BUDGET), repnet_time_budget=$(REPNET_TIME_BUDGET))
 CONFIG_SETTINGS_d = quality=$(QUALITY) volume=$(VOLUME_FILE) spp=$(SPP)
 CONFIG_SETTINGS_b-tuned = quality=$(QUALITY) volume=$(VOLUME_FILE) rpnn_model=$(RPNN_MODEL_GAUSS)$(RPNN_PRECISION_SETTING)
 CONFIG_SETTINGS_c-tuned = quality=$(QUALITY) volume=$(VOLUME_FILE) rpnn_model=$(RPNN_MODEL_REPNET)$(RPNN_PRECISION_SETTING)
@@ -78,7 +82,7 @@ $(OUT)/config-b/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyram
 $(OUT)/config-c/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyramid-gauss.npy | build rpnn-model-present
 	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
 	for c in 0 1 2; do \
-	  $(STAGE) repnet-$$c -- $(BIN)/train-repnet volume --pyramid $(OUT)/pyramid-gauss.npy --channel $$c --config $(REPNET_CONFIG) --surface $(OUT)/positions.npy --time-budget $(REPNET_BUDGET) --eval-every 60 --eval-cells 8192 --quiet -o $(@D)/repnet/$$c || exit 1; \
+	  $(STAGE) repnet-$$c -- $(BIN)/train-repnet volume --pyramid $(OUT)/pyramid-gauss.npy --channel $$c --config $(REPNET_CONFIG) --surface $(OUT)/positions.npy --samples $(REPNET_SAMPLES)$(if $(REPNET_TIME_BUDGET), --time-budget $(REPNET_TIME_BUDGET)) --eval-every 60 --eval-cells 8192 --quiet -o $(@D)/repnet/$$c || exit 1; \
 	done
 	$(STAGE) stencils -- $(BIN)/query-stencils --source repnet --model $(@D)/repnet --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --quiet -o $(@D)/repnet-stencils
 	$(STAGE) eval-stencils-gauss -- $(BIN)/query-stencils --source gauss --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --pyramid $(OUT)/pyramid-gauss.npy --quiet -o $(@D)/gauss

@@ -5,15 +5,16 @@
 #   stencils (Config A's), m34 trained with MSE and Adam from the reference initialisation;
 # - `make rpnn-model-gauss`: m34 fine-tuned on the same voxels' Gaussian stencils (Config B's);
 # - `make rpnn-model-repnet`: m34 fine-tuned on representation-network stencils (Config C's): one
-#   network per channel and training volume (`training-repnets`, Table 5.6, REPNET_TRAINING_BUDGET
-#   seconds each), queried at the same voxels;
+#   network per channel and training volume (`training-repnets`, Table 5.6, REPNET_TRAINING_SAMPLES
+#   samples each: reproducible; 300,000 take about 15 s at 19–20 k samples/s on 2 cores), queried
+#   at the same voxels;
 # - `make rpnn-heldout`: every model's error on a second training set (another seed: volumes no
 #   model saw), against its Monte Carlo ground truth (eval-rpnn).
 
 RPNN_TRAINING := out/training
 RPNN_HELDOUT := out/heldout
 TRAINING_REPNETS := out/training-repnets
-REPNET_TRAINING_BUDGET ?= 15
+REPNET_TRAINING_SAMPLES ?= 300000
 FINETUNE_EPOCHS ?= 3
 # A tenth of the training rate: Adam starts with empty moments, and at 1e-3 its first steps move
 # every weight by about the rate, which undid m34 (training RMSE 0.05 -> 0.15 in the first epoch).
@@ -83,7 +84,7 @@ training-repnets: $(RPNN_REPNET_SET)/manifest.json | build
 	  test -f $(TRAINING_REPNETS)/$$id/2/weights.safetensors && continue; \
 	  $(BIN)/blur-pyramid --volume $$v --quiet -o $(TRAINING_REPNETS)/$$id-pyramid.npy || exit 1; \
 	  for c in 0 1 2; do \
-	    $(BIN)/train-repnet volume --pyramid $(TRAINING_REPNETS)/$$id-pyramid.npy --channel $$c --config data/configs/repnet/table-5.6.json --surface $(RPNN_REPNET_SET)/$${id}_positions.npy --time-budget $(REPNET_TRAINING_BUDGET) --eval-every 60 --eval-cells 8192 --quiet -o $(TRAINING_REPNETS)/$$id/$$c 2>/dev/null || exit 1; \
+	    $(BIN)/train-repnet volume --pyramid $(TRAINING_REPNETS)/$$id-pyramid.npy --channel $$c --config data/configs/repnet/table-5.6.json --surface $(RPNN_REPNET_SET)/$${id}_positions.npy --samples $(REPNET_TRAINING_SAMPLES) --eval-every 60 --eval-cells 8192 --quiet -o $(TRAINING_REPNETS)/$$id/$$c 2>/dev/null || exit 1; \
 	  done; \
 	  rm -f $(TRAINING_REPNETS)/$$id-pyramid.npy $(TRAINING_REPNETS)/$$id-pyramid.json; \
 	done

@@ -151,7 +151,7 @@ fn make(scratch: &Scratch, args: &[&str]) -> MakeRun {
         .args(args)
         .arg(format!("VOLUME={}", scratch.name))
         .arg(format!("BIN={}", bin.display()));
-    for var in ["MAKEFLAGS", "MFLAGS", "MAKELEVEL", "MAKEFILES", "QUALITY", "SPP", "REPNET_BUDGET", "REPNET_CONFIG"] {
+    for var in ["MAKEFLAGS", "MFLAGS", "MAKELEVEL", "MAKEFILES", "QUALITY", "SPP", "REPNET_SAMPLES", "REPNET_TIME_BUDGET", "REPNET_CONFIG"] {
         command.env_remove(var);
     }
     for var in ["RPNN_MODEL", "KERNEL", "VOLUME"] {
@@ -347,13 +347,13 @@ fn all_four_configs_at_draft_quality_and_their_settings() {
         CONFIGS.iter().map(|x| mtime(&scratch.config(x).join("settings.txt"))).collect();
     assert_eq!(stamps_again, stamps, "a second run rewrote the settings stamps");
 
-    // A changed setting reruns what it concerns: QUALITY every config, REPNET_BUDGET only C, SPP only D.
+    // A changed setting reruns what it concerns: QUALITY every config, REPNET_SAMPLES only C, SPP only D.
     for target in TARGETS {
         assert_eq!(make_q(&scratch, &[target]), 1, "make -q {target} at QUALITY=full after draft");
         let spp8 = make_q(&scratch, &[target, "QUALITY=draft", "SPP=8"]);
         assert_eq!(spp8, if target == "config-d" { 1 } else { 0 }, "make -q {target} QUALITY=draft SPP=8");
-        let budget = make_q(&scratch, &[target, "QUALITY=draft", "REPNET_BUDGET=6"]);
-        assert_eq!(budget, if target == "config-c" { 1 } else { 0 }, "make -q {target} QUALITY=draft REPNET_BUDGET=6");
+        let budget = make_q(&scratch, &[target, "QUALITY=draft", "REPNET_SAMPLES=6000"]);
+        assert_eq!(budget, if target == "config-c" { 1 } else { 0 }, "make -q {target} QUALITY=draft REPNET_SAMPLES=6000");
     }
     let spp8: Vec<&str> = draft.iter().copied().chain(["SPP=8"]).collect();
     let rerun = make_ok(&scratch, &spp8);

@@ -550,3 +550,57 @@ fn region_and_bandwidth_sampling_and_eval() {
         None,
     );
 }
+
+// Issue 14 item 2: a budget in samples gives the same weights whatever the thread count, the
+// load and the evaluation and checkpoint timing; a time budget still works and logs its samples.
+#[test]
+fn sample_budget_is_reproducible_and_time_budget_logs_samples() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = tiny_config(tmp.path(), 2, 3, false);
+    let png = repo_root().join("data/images/astronaut128.png");
+    let run = |name: &str, threads: &str, budget: &[&str], eval_every: &str| {
+        let out = tmp.path().join(name);
+        let mut args = vec!["image", "--image", s(&png), "--config", s(&config), "--batch-size", "128"];
+        args.extend_from_slice(budget);
+        args.extend_from_slice(&["--eval-every", eval_every, "--checkpoint-every", eval_every, "--eval-cells", "512"]);
+        args.extend_from_slice(&["--seed", "3", "--quiet", "-o", s(&out)]);
+        let o = std::process::Command::new(EXE).args(&args).env("RAYON_NUM_THREADS", threads).output().unwrap();
+        assert!(o.status.success(), "{args:?} failed:\n{}", String::from_utf8_lossy(&o.stderr));
+        out
+    };
+    // 20,001 samples: 156 full batches and one of 33; more than one epoch (16,384 pixels).
+    let samples = ["--samples", "20001"];
+    // Two threads evaluating and checkpointing every 16 steps against one that never does.
+    let a = run("a", "2", &samples, "0");
+    let b = run("b", "1", &samples, "1e9");
+    let wa = std::fs::read(a.join("weights.safetensors")).unwrap();
+    let wb = std::fs::read(b.join("weights.safetensors")).unwrap();
+    assert!(wa == wb, "same seed and sample budget, different weights (2 threads vs 1)");
+    for dir in [&a, &b] {
+        let records = log_records(dir);
+        let done = records.last().unwrap();
+        assert_eq!(done["event"], "done");
+        assert_eq!(done["samples"], 20001, "{done}");
+        assert_eq!(done["steps"], 157, "{done}");
+        assert_eq!(records[0]["sample_budget"], 20001);
+    }
+    assert!(log_records(&a).iter().filter(|r| r["event"] == "progress").count() > 1, "run a did not evaluate");
+    // 1e4 notation; a different budget gives different weights (the schedule is scaled to it).
+    let c = run("c", "2", &["--samples", "1e4"], "1e9");
+    assert_eq!(log_records(&c).last().unwrap()["samples"], 10000);
+    assert!(std::fs::read(c.join("weights.safetensors")).unwrap() != wa, "the budget changed nothing");
+    // A time budget: training ends on time and logs the samples it reached.
+    let t = run("t", "2", &["--time-budget", "0.5"], "1e9");
+    let records = log_records(&t);
+    let done = records.last().unwrap();
+    assert_eq!(done["event"], "done");
+    let n = done["samples"].as_u64().unwrap();
+    assert!(n > 0 && done["seconds"].as_f64().unwrap() < 5.0, "{done}");
+    assert_eq!(records[0]["time_budget_s"], 0.5);
+    // Bad budgets fail cleanly.
+    for bad in ["0", "-5", "1.5", "many"] {
+        let out = tmp.path().join("bad");
+        let o = run_tool(EXE, &["image", "--image", s(&png), "--config", s(&config), "--samples", bad, "-o", s(&out)]);
+        assert!(!o.status.success() && !out.exists(), "--samples {bad} was accepted");
+    }
+}

@@ -154,6 +154,7 @@ fn bench_case(
     let options = TrainOptions {
         epochs: usize::MAX / 2,
         time_budget_s: Some(seconds),
+        sample_budget: None,
         seed: cli.seed.seed,
         checkpoint_dir: None,
         checkpoint_every_s: f64::INFINITY,

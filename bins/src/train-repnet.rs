@@ -109,10 +109,17 @@ enum Command {
 struct TrainArgs {
     #[arg(long, value_name = "C.json")]
     config: PathBuf,
-    /// Epochs (default: the config's `epochs`); with --time-budget an upper limit.
+    /// Epochs (default: the config's `epochs`); with --samples or --time-budget an upper limit.
     #[arg(long, value_name = "N")]
     epochs: Option<usize>,
-    /// Train for S seconds with the learning-rate schedule scaled to the budget.
+    /// Train on exactly N samples with the learning-rate schedule scaled to them: the
+    /// reproducible budget (the same seed and N give the same weights on any machine, at any
+    /// load and thread count). Accepts 1e6-style numbers.
+    #[arg(long, value_name = "N", value_parser = parse_samples)]
+    samples: Option<u64>,
+    /// Train for S seconds with the learning-rate schedule scaled to the budget (the weights
+    /// depend on the machine's speed and load; the `done` record logs the samples reached).
+    /// With --samples as well, training ends at whichever comes first.
     #[arg(long, value_name = "S")]
     time_budget: Option<f64>,
     #[command(flatten)]
@@ -145,6 +152,15 @@ struct TrainArgs {
     quiet: QuietArg,
     #[arg(short, long, value_name = "DIR")]
     output: PathBuf,
+}
+
+/// A positive sample count, as an integer or in 1e6 / 2.5e7 notation.
+fn parse_samples(s: &str) -> std::result::Result<u64, String> {
+    let v: f64 = s.trim().parse().map_err(|_| format!("{s:?} is not a number of samples"))?;
+    if !(v.is_finite() && v >= 1.0 && v.fract() == 0.0 && v <= u64::MAX as f64) {
+        return Err(format!("{s:?}: the sample budget must be a positive whole number"));
+    }
+    Ok(v as u64)
 }
 
 fn read_config(args: &TrainArgs) -> Result<Config> {
@@ -199,10 +215,10 @@ fn run_training(
         }
         model.network.params = other.network.params;
     }
-    let epochs = match (args.epochs, args.time_budget) {
+    let epochs = match (args.epochs, args.time_budget.is_some() || args.samples.is_some()) {
         (Some(n), _) => n,
-        (None, Some(_)) => usize::MAX / 2,
-        (None, None) => config.epochs,
+        (None, true) => usize::MAX / 2,
+        (None, false) => config.epochs,
     };
     // Built under a temporary name beside --output and moved there by the caller's commit; on an
     // error or an interrupt nothing is left.
@@ -213,6 +229,7 @@ fn run_training(
     let options = TrainOptions {
         epochs,
         time_budget_s: args.time_budget,
+        sample_budget: args.samples,
         seed: args.seed.seed,
         checkpoint_dir: Some(out.join("checkpoint")),
         checkpoint_every_s: args.checkpoint_every,

@@ -70,8 +70,13 @@ impl GridData {
 pub struct TrainOptions {
     /// Epochs (passes over every sample); with a time budget, an upper limit.
     pub epochs: usize,
-    /// Seconds; the schedule runs on elapsed time and training ends inside the budget.
+    /// Seconds; the schedule runs on elapsed time and training ends inside the budget. It depends
+    /// on the machine and its load: `sample_budget` is the reproducible budget.
     pub time_budget_s: Option<f64>,
+    /// Training samples; the schedule runs on samples drawn and training ends after exactly this
+    /// many (the last batch cut short). The same seed and budget give the same weights whatever
+    /// the machine, its load or the thread count. With `time_budget_s` as well, the first reached.
+    pub sample_budget: Option<u64>,
     pub seed: u64,
     /// Where to write checkpoints (the model files), and how often.
     pub checkpoint_dir: Option<PathBuf>,
@@ -91,6 +96,7 @@ impl Default for TrainOptions {
         TrainOptions {
             epochs: 1,
             time_budget_s: None,
+            sample_budget: None,
             seed: 0,
             checkpoint_dir: None,
             checkpoint_every_s: 60.0,
@@ -102,6 +108,9 @@ impl Default for TrainOptions {
         }
     }
 }
+
+/// The most chunks a batch is split into (one gradient buffer each), run on the rayon threads.
+pub const MAX_CHUNKS: usize = 8;
 
 /// Errors of one level.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -458,7 +467,9 @@ pub fn train(
     let steps_per_epoch = n.div_ceil(batch);
     let total_steps = options.epochs.max(1).saturating_mul(steps_per_epoch) as u64;
     let threads = rayon::current_num_threads().max(1);
-    let chunks = threads.min(batch / 16).max(1);
+    // A batch is split into a fixed number of chunks, whatever the thread count, so that the
+    // gradients are summed in the same order (and the weights come out the same) on any machine.
+    let chunks = (batch / 16).clamp(1, MAX_CHUNKS);
     let chunk = batch.div_ceil(chunks);
     let e = model.network.encoding.size();
     let o = model.outputs();
@@ -497,9 +508,14 @@ pub fn train(
     let mut last_loss = f64::NAN;
     let bar = log.progress(1000, "train-repnet");
     let budget = options.time_budget_s;
+    let sample_budget = options.sample_budget;
+    if sample_budget == Some(0) {
+        return Err(Error::invalid("the sample budget must be at least 1"));
+    }
     let mut lr = config.learning_rate;
     sink(&json!({"event": "start", "samples_per_epoch": n, "batch_size": batch, "steps_per_epoch": steps_per_epoch,
-        "parameters": p, "threads": threads, "chunks": chunks, "time_budget_s": budget, "epochs": options.epochs}))?;
+        "parameters": p, "threads": threads, "chunks": chunks, "time_budget_s": budget, "sample_budget": sample_budget,
+        "epochs": options.epochs}))?;
     'outer: loop {
         if !plan.is_plain() && step > 0 {
             plan_indices(plan, &sampler, &data.level_sd, config.super_sampling, &mut rng, &mut order);
@@ -511,16 +527,23 @@ pub fn train(
         }
         for s in 0..steps_per_epoch {
             let elapsed = start.elapsed().as_secs_f64();
-            let progress = match budget {
-                Some(b) => elapsed / b,
-                None => step as f64 / total_steps as f64,
+            // Samples first: with both budgets the schedule follows the samples unless time
+            // runs out first.
+            let progress = match (sample_budget, budget) {
+                (Some(b), Some(t)) => (samples as f64 / b as f64).max(elapsed / t),
+                (Some(b), None) => samples as f64 / b as f64,
+                (None, Some(t)) => elapsed / t,
+                (None, None) => step as f64 / total_steps as f64,
             };
             if progress >= 1.0 || step >= total_steps {
                 break 'outer;
             }
             lr = learning_rate(config.learning_rate, progress, config.restarts);
             let lo = s * batch;
-            let hi = (lo + batch).min(n);
+            let mut hi = (lo + batch).min(n);
+            if let Some(b) = sample_budget {
+                hi = hi.min(lo + (b - samples) as usize);
+            }
             let indices = &order[lo..hi];
             let m = hi - lo;
             let scale = 2.0 / (m * o) as f32;
