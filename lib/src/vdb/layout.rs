@@ -189,7 +189,7 @@ mod tests {
             Layout::Pyramid { shape: [4, 5, 6], levels: LEVELS }
         );
         let e = classify(&[10, 3], None).unwrap_err().to_string();
-        assert!(e.starts_with("v.npy: ") && e.contains("need --positions"), "{e}");
+        assert!(e.starts_with("v.npy: ") && e.contains("need their positions"), "{e}");
         let e = classify(&[4, 5, 6, 2], None).unwrap_err().to_string();
         assert!(e.contains("unsupported shape [4, 5, 6, 2]"), "{e}");
         let e = classify(&[4, 5, 6], Some([4, 5, 7])).unwrap_err().to_string();
