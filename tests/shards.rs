@@ -134,3 +134,94 @@ fn a_shard_out_of_range_is_refused() {
         assert!(!out.exists());
     }
 }
+
+// Config A in shards: query-stencils --shard i/n → rpnn-predict → merge-shards --kind plain.
+
+const QUERY: &str = env!("CARGO_BIN_EXE_query-stencils");
+const PREDICT: &str = env!("CARGO_BIN_EXE_rpnn-predict");
+
+/// query-stencils --source box into `dir/q_*`, of `shard` if given; returns the prefix.
+fn box_stencils(input: &(String, String, String), dir: &Path, shard: Option<&str>) -> PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let prefix = dir.join("q");
+    let mut args = vec!["--source", "box", "--volume", &input.0, "--positions", &input.1, "--quiet"];
+    args.extend(["-o", prefix.to_str().unwrap()]);
+    if let Some(s) = shard {
+        args.extend(["--shard", s]);
+    }
+    run_ok(QUERY, &args);
+    prefix
+}
+
+fn predict(model: &Path, prefix: &Path, out: &Path) {
+    run_ok(
+        PREDICT,
+        &[
+            "--model",
+            model.to_str().unwrap(),
+            "--stencils",
+            prefix.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--quiet",
+        ],
+    );
+}
+
+#[test]
+fn config_a_in_three_merged_shards_is_the_unsharded_run_byte_for_byte() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = edge_surface(dir.path());
+    let model = dir.path().join("model");
+    run_ok(PREDICT, &["init", "--seed", "5", "-o", model.to_str().unwrap(), "--quiet"]);
+
+    let whole = box_stencils(&input, &dir.path().join("whole"), None);
+    let whole_out = dir.path().join("whole/a.npy");
+    predict(&model, &whole, &whole_out);
+
+    let file = |prefix: &Path, name: &str| prefix.with_file_name(format!("q_{name}.npy"));
+    let whole_stencils = printvol::io::npy::read_array::<f32>(&file(&whole, "stencils")).unwrap();
+    let whole_positions = printvol::io::npy::read_array::<i32>(&file(&whole, "positions")).unwrap();
+    let total = whole_positions.shape[0];
+    assert!(total >= 3, "the edge volume has {total} surface voxels");
+    let per_row = whole_stencils.data.len() / total;
+
+    let mut parts = Vec::new();
+    for i in 0..3 {
+        let shard: printvol::io::shard::Shard = format!("{i}/3").parse().unwrap();
+        let prefix = box_stencils(&input, &dir.path().join(format!("s{i}")), Some(&shard.to_string()));
+        // The shard's three files: its rows of the unsharded run's, and the same out_shape.
+        let rows = shard.range(total);
+        let stencils = printvol::io::npy::read_array::<f32>(&file(&prefix, "stencils")).unwrap();
+        assert_eq!(stencils.shape[0], rows.len());
+        assert_eq!(stencils.shape[1..], whole_stencils.shape[1..]);
+        assert!(stencils.data == whole_stencils.data[rows.start * per_row..rows.end * per_row], "{shard}: stencils");
+        let positions = printvol::io::npy::read_array::<i32>(&file(&prefix, "positions")).unwrap();
+        assert_eq!(positions.shape, vec![rows.len(), 3]);
+        assert!(positions.data == whole_positions.data[rows.start * 3..rows.end * 3], "{shard}: positions");
+        let shape = std::fs::read(file(&prefix, "out_shape")).unwrap();
+        assert!(shape == std::fs::read(file(&whole, "out_shape")).unwrap(), "{shard}: out_shape");
+        let out = prefix.with_file_name("a.npy");
+        predict(&model, &prefix, &out);
+        parts.push(out);
+    }
+
+    let merged = dir.path().join("merged.npy");
+    let mut args = vec!["--kind", "plain", "--quiet", "-o", merged.to_str().unwrap()];
+    args.extend(parts.iter().map(|p| p.to_str().unwrap()));
+    run_ok(MERGE, &args);
+    assert!(std::fs::read(&merged).unwrap() == std::fs::read(&whole_out).unwrap(), "the merged appearance differs");
+
+    // A part of another dtype (int32 positions, also 3 columns) is refused, naming the file, and
+    // nothing is written.
+    let bad = dir.path().join("bad.npy");
+    let other = file(&whole, "positions");
+    let out = run_tool(
+        MERGE,
+        &["--kind", "plain", "-o", bad.to_str().unwrap(), parts[0].to_str().unwrap(), other.to_str().unwrap()],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains(other.to_str().unwrap()), "{err}");
+    assert!(!bad.exists());
+}

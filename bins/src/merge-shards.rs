@@ -15,6 +15,10 @@ enum Kind {
     /// mc-render's OUT.npy (N, 3) with OUT.stderr.npy, OUT.samples.npy and OUT.json: the rows are
     /// concatenated in shard order and the report's counters and seconds summed into one OUT.json.
     Appearance,
+    /// (N_i, C) float32 .npy files without a sidecar, e.g. rpnn-predict's OUT.npy of each shard's
+    /// stencils (query-stencils --shard i/n): concatenated in the order given, with the column
+    /// counts and dtype checked. Nothing records which shard a file is, so the order is the caller's.
+    Plain,
 }
 
 /// Checks from their sidecars that SHARD... are the shards 0/n … (n-1)/n, in that order, of one
@@ -65,6 +69,17 @@ fn main() -> std::process::ExitCode {
                         "output": args.output, "kind": "appearance", "shards": args.shards.len(),
                         "paths": sidecar.report.paths, "seconds": sidecar.report.seconds,
                     }),
+                );
+            }
+            Kind::Plain => {
+                let o = [args.output.as_path()];
+                let i: Vec<&std::path::Path> = args.shards.iter().map(|p| p.as_path()).collect();
+                refuse_output_over_input(&o, &i)?;
+                let (rows, columns) = printvol::io::shard::merge_plain_shards(&args.shards, &args.output)?;
+                log.event(
+                    "done",
+                    json!({"output": args.output, "kind": "plain", "shards": args.shards.len(),
+                           "rows": rows, "columns": columns}),
                 );
             }
         }

@@ -7,7 +7,7 @@ use printvol::repnet::RepnetStencils;
 use printvol::stencil::{self, BoxStencils, GaussStencils, StencilFiles, StencilSource};
 use printvol::volume::Volume;
 use printvol::{Error, Result};
-use printvol_bins::{MaterialsArg, QuietArg, refuse_output_over_input};
+use printvol_bins::{MaterialsArg, QuietArg, ShardArg, refuse_output_over_input};
 use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -38,6 +38,10 @@ enum Source {
 ///
 /// Writes PREFIX_stencils.npy float32 (N, 3, 9, 9, 3, 6, 2), PREFIX_positions.npy int32 (N, 3)
 /// (z, y, x) and last PREFIX_out_shape.npy int64 (3,), the volume's shape (z, y, x).
+///
+/// --shard i/n does only the rows Shard::range(N) of --positions: the three files hold that
+/// slice, with the same values as those rows of the unsharded run. rpnn-predict runs on them as
+/// they are, and merge-shards --kind plain joins the n predictions.
 #[derive(Parser)]
 #[command(name = "query-stencils", version, verbatim_doc_comment)]
 struct Args {
@@ -64,6 +68,9 @@ struct Args {
     /// --channel 0, 1, 2) or one model at DIR trained with --channel all.
     #[arg(long, value_name = "DIR")]
     model: Option<PathBuf>,
+
+    #[command(flatten)]
+    shard: ShardArg,
 
     #[command(flatten)]
     quiet: QuietArg,
@@ -93,7 +100,18 @@ fn run(args: &Args) -> Result<()> {
     refuse_output_over_input(&[&files.stencils, &files.positions, &files.out_shape], &inputs)?;
     let materials = Materials::load_or_default(args.materials.materials.as_deref())?;
     let volume = Volume::load_checked(&args.volume, &materials)?;
-    let positions = stencil::read_positions(&args.positions, volume.shape)?;
+    let mut positions = stencil::read_positions(&args.positions, volume.shape)?;
+    let total = positions.len();
+    if let Some(shard) = args.shard.shard {
+        let range = shard.range(total);
+        if range.is_empty() {
+            return Err(Error::setting(
+                "shard",
+                format!("{shard}: no rows ({total} positions in {} shards)", shard.count),
+            ));
+        }
+        positions = positions[range].to_vec();
+    }
     let start = Instant::now();
     let source: Box<dyn StencilSource> = match args.source {
         Source::Box => Box::new(BoxStencils::new(&volume, &materials)?),
@@ -136,7 +154,8 @@ fn run(args: &Args) -> Result<()> {
     };
     log.event(
         "stencils",
-        json!({"source": source_name, "volume": args.volume, "n": positions.len(), "out_shape": volume.shape,
+        json!({"source": source_name, "volume": args.volume, "n": positions.len(),
+               "shard": args.shard.shard.map(|s| s.to_string()), "total": total, "out_shape": volume.shape,
                "prepare_s": prepare_s, "query_and_write_s": query_s,
                "voxels_per_s": positions.len() as f64 / query_s.max(1e-9),
                "output": StencilFiles::new(&args.output).stencils}),

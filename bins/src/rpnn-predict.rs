@@ -83,7 +83,10 @@ fn main() -> ExitCode {
             let log = Log::new("rpnn-predict", args.quiet.quiet);
             let model = M34::init(*seed);
             let config = ModelConfig::untrained(*seed);
-            rpnn::save_model(output, &model, &config)?;
+            // Built under a temporary name beside DIR and renamed at the end: a failure leaves nothing.
+            let folder = printvol::io::atomic::OutputFolder::create(output)?;
+            rpnn::save_model(folder.path(), &model, &config)?;
+            folder.commit()?;
             log.event(
                 "init",
                 json!({"model": output, "name": config.name, "trained": false, "parameters": model.parameter_count()}),

@@ -7,6 +7,7 @@ use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::ops::Range;
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -65,6 +66,39 @@ impl FromStr for Shard {
     }
 }
 
+/// Joins `parts`, each an (N_i, C) float32 `.npy` (e.g. rpnn-predict's output of one shard's
+/// stencils), into one (ΣN_i, C) array at `output`, rows in the order given, written atomically.
+/// A part that is not 2-D float32, or whose C differs from the first part's, is refused naming
+/// the file, and nothing is written. Returns the merged shape (rows, columns).
+pub fn merge_plain_shards(parts: &[PathBuf], output: &Path) -> Result<(usize, usize)> {
+    let Some(first) = parts.first() else {
+        return Err(Error::invalid("no shards to merge"));
+    };
+    let mut columns = None;
+    let (mut rows, mut data) = (0usize, Vec::new());
+    for part in parts {
+        let a = crate::io::npy::read_array::<f32>(part)?;
+        let [n, c] = a.shape[..] else {
+            return Err(Error::format(part, format!("shape {:?}: expected (N, C)", a.shape)));
+        };
+        match columns {
+            None => columns = Some(c),
+            Some(c0) if c0 != c => {
+                return Err(Error::format(
+                    part,
+                    format!("{c} columns, but the first shard {} has {c0}", first.display()),
+                ));
+            }
+            Some(_) => {}
+        }
+        rows += n;
+        data.extend_from_slice(&a.data);
+    }
+    let columns = columns.expect("at least one shard");
+    crate::io::npy::write_array(output, &[rows, columns], &data)?;
+    Ok((rows, columns))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -85,6 +119,24 @@ mod tests {
             let err = spec.parse::<Shard>().unwrap_err().to_string();
             assert!(err.contains(needle), "{spec}: {err}");
             assert!(err.starts_with("shard: "), "{err}");
+        }
+    }
+
+    #[test]
+    fn plain_shards_concatenate_and_refuse_other_columns_or_dtypes() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = |n: &str| dir.path().join(n);
+        crate::io::npy::write_array(&p("a.npy"), &[2, 3], &[1f32, 2., 3., 4., 5., 6.]).unwrap();
+        crate::io::npy::write_array(&p("b.npy"), &[1, 3], &[7f32, 8., 9.]).unwrap();
+        crate::io::npy::write_array(&p("c.npy"), &[1, 2], &[7f32, 8.]).unwrap();
+        crate::io::npy::write_array(&p("d.npy"), &[1, 3], &[7i32, 8, 9]).unwrap();
+        assert_eq!(merge_plain_shards(&[p("a.npy"), p("b.npy")], &p("m.npy")).unwrap(), (3, 3));
+        let m = crate::io::npy::read_array::<f32>(&p("m.npy")).unwrap();
+        assert_eq!((m.shape, m.data), (vec![3, 3], (1..=9).map(|v| v as f32).collect::<Vec<_>>()));
+        for bad in ["c.npy", "d.npy"] {
+            let err = merge_plain_shards(&[p("a.npy"), p(bad)], &p("x.npy")).unwrap_err().to_string();
+            assert!(err.contains(bad), "{err}");
+            assert!(!p("x.npy").exists());
         }
     }
 
