@@ -83,6 +83,29 @@ fn init_writes_an_untrained_model_that_loads() {
 }
 
 #[test]
+fn init_that_fails_leaves_nothing() {
+    // A folder where init's config.json goes: the weights are written first, so a non-atomic init
+    // would leave weights.safetensors behind; an atomic one leaves DIR as it was and no temporary.
+    let dir = tempfile::tempdir().unwrap();
+    let model_dir = dir.path().join("m");
+    std::fs::create_dir_all(model_dir.join("config.json")).unwrap();
+    let out = common::run_tool(EXE, &["init", "--seed", "5", "-o", s(&model_dir), "--quiet"]);
+    assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
+    let names = |d: &Path| {
+        let mut v: Vec<String> =
+            std::fs::read_dir(d).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        v.sort();
+        v
+    };
+    assert_eq!(names(&model_dir), ["config.json"]);
+    assert_eq!(names(dir.path()), ["m"]);
+    // Into a new nested folder it works, parents created.
+    let nested = dir.path().join("a/b/m");
+    run_ok(EXE, &["init", "--seed", "5", "-o", s(&nested), "--quiet"]);
+    assert_eq!(names(&nested), ["config.json", "weights.safetensors"]);
+}
+
+#[test]
 fn forward_pass_matches_the_library_and_numpy() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();

@@ -225,3 +225,25 @@ fn config_a_in_three_merged_shards_is_the_unsharded_run_byte_for_byte() {
     assert!(err.contains(other.to_str().unwrap()), "{err}");
     assert!(!bad.exists());
 }
+
+#[test]
+fn query_stencils_refuses_a_bad_shard_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = edge_surface(dir.path());
+    let prefix = dir.path().join("out/q");
+    std::fs::create_dir_all(prefix.parent().unwrap()).unwrap();
+    let total = printvol::io::npy::read_array::<i32>(Path::new(&input.1)).unwrap().shape[0];
+    let empty = format!("{total}/{}", total + 1);
+    for (spec, needle) in [
+        ("3/3", "the shard index must be below the number of shards"),
+        ("0/0", "the number of shards must be at least 1"),
+        ("1-3", "expected i/n"),
+        (empty.as_str(), "no rows"),
+    ] {
+        let args = ["--source", "box", "--volume", &input.0, "--positions", &input.1, "--shard", spec];
+        let res = run_tool(QUERY, &[&args[..], &["-o", prefix.to_str().unwrap()]].concat());
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert!(!res.status.success() && err.contains(needle), "{spec}: {err}");
+        assert!(std::fs::read_dir(prefix.parent().unwrap()).unwrap().next().is_none(), "{spec} left files");
+    }
+}
