@@ -11,8 +11,8 @@ mod common;
 
 use common::{repo_root, run_ok};
 use printvol::io::npy::{read_array, read_array_shaped};
-use printvol::materials::{AIR, BLACK, CYAN, MAGENTA, WHITE, YELLOW};
 use printvol::io::png::read_png;
+use printvol::materials::{AIR, BLACK, CYAN, MAGENTA, WHITE, YELLOW};
 use printvol::volume::{PRINTER_VOXEL_MM_XYZ, Volume};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -151,7 +151,17 @@ fn make(scratch: &Scratch, args: &[&str]) -> MakeRun {
         .args(args)
         .arg(format!("VOLUME={}", scratch.name))
         .arg(format!("BIN={}", bin.display()));
-    for var in ["MAKEFLAGS", "MFLAGS", "MAKELEVEL", "MAKEFILES", "QUALITY", "SPP", "REPNET_SAMPLES", "REPNET_TIME_BUDGET", "REPNET_CONFIG"] {
+    for var in [
+        "MAKEFLAGS",
+        "MFLAGS",
+        "MAKELEVEL",
+        "MAKEFILES",
+        "QUALITY",
+        "SPP",
+        "REPNET_SAMPLES",
+        "REPNET_TIME_BUDGET",
+        "REPNET_CONFIG",
+    ] {
         command.env_remove(var);
     }
     for var in ["RPNN_MODEL", "KERNEL", "VOLUME"] {
@@ -353,7 +363,11 @@ fn all_four_configs_at_draft_quality_and_their_settings() {
         let spp8 = make_q(&scratch, &[target, "QUALITY=draft", "SPP=8"]);
         assert_eq!(spp8, if target == "config-d" { 1 } else { 0 }, "make -q {target} QUALITY=draft SPP=8");
         let budget = make_q(&scratch, &[target, "QUALITY=draft", "REPNET_SAMPLES=6000"]);
-        assert_eq!(budget, if target == "config-c" { 1 } else { 0 }, "make -q {target} QUALITY=draft REPNET_SAMPLES=6000");
+        assert_eq!(
+            budget,
+            if target == "config-c" { 1 } else { 0 },
+            "make -q {target} QUALITY=draft REPNET_SAMPLES=6000"
+        );
     }
     let spp8: Vec<&str> = draft.iter().copied().chain(["SPP=8"]).collect();
     let rerun = make_ok(&scratch, &spp8);

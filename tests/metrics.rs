@@ -5,9 +5,9 @@ mod common;
 
 use common::{assert_fails_cleanly, golden_dir, repo_root, run_ok, run_tool, update_golden};
 use printvol::io::npy::write_array;
+use printvol::io::png::{Rgb8, read_png, write_png};
 use printvol::metrics::color::{delta_e2000, linear_rgb_to_lab};
 use printvol::metrics::flip::flip_ldr;
-use printvol::io::png::{Rgb8, read_png, write_png};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 

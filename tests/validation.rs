@@ -57,7 +57,6 @@ fn save(dir: &Path, name: &str, volume: &Volume) -> PathBuf {
     path
 }
 
-
 #[test]
 fn implausible_voxel_sizes_are_refused_where_the_volume_is_loaded() {
     let dir = tempfile::tempdir().unwrap();

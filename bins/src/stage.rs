@@ -1,7 +1,9 @@
 //! `stage`: runs and logs the stages of a config (the Makefile's configs call it for every step).
 
 use clap::{Parser, Subcommand};
-use printvol::evaluation::stage_log::{ConfigLog, StageRecord, append_stage, read_stages, write_config_log, write_stages};
+use printvol::evaluation::stage_log::{
+    ConfigLog, StageRecord, append_stage, read_stages, write_config_log, write_stages,
+};
 use printvol::log::run_tool;
 use printvol::{Error, Result};
 use std::path::PathBuf;

@@ -2,8 +2,8 @@
 //! interrupted run never leaves a half-written output behind.
 
 pub mod atomic;
-pub mod interrupt;
 pub mod discrete;
+pub mod interrupt;
 pub mod json;
 pub mod npy;
 pub mod png;

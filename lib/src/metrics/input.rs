@@ -2,9 +2,9 @@
 //! sRGB PNGs of one size. Every fault names the file it is in.
 
 use crate::io::npy::read_array;
+use crate::io::png::{Rgb8, read_png};
 use crate::metrics::color::srgb_to_linear;
 use crate::metrics::layout::Layout;
-use crate::io::png::{Rgb8, read_png};
 use crate::{Error, Result};
 use std::path::{Path, PathBuf};
 

@@ -16,9 +16,9 @@
 //! with the same inputs to the network and so the same values.
 
 use super::Model;
-use crate::stencil::{CELLS, PATCH, StencilSource, kernel, level_start, value_index};
 use crate::filters::pyramid::LEVELS;
 use crate::materials::CHANNELS;
+use crate::stencil::{CELLS, PATCH, StencilSource, kernel, level_start, value_index};
 use crate::{Error, Result};
 use indicatif::ProgressBar;
 use rayon::prelude::*;

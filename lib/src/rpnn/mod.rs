@@ -30,8 +30,8 @@ pub use model_dir::{CONFIG_FILE, ModelConfig, WEIGHTS_FILE, load_model, save_mod
 use crate::nn::amx::{self, Aligned, GatherTable, PackedBf16, matmul_bf16};
 use crate::nn::{Dense, bias_relu, bias_residual_relu, column_sums, relu_backward};
 use crate::rng::Pcg32;
-use crate::{Error, Result};
 use crate::stencil::{CELLS, PATCH, VALUES_PER_CELL, VALUES_PER_CHANNEL};
+use crate::{Error, Result};
 use rayon::prelude::*;
 
 /// Stencil levels (the pyramid's).
@@ -483,7 +483,9 @@ impl Precision {
             Precision::F32 => Ok(Box::new(model)),
             Precision::Bf16 => match M34Bf16::new(model) {
                 Some(pass) => Ok(Box::new(pass)),
-                None => Err(Error::setting("precision", "bf16 inference needs Intel AMX, which this CPU does not have")),
+                None => {
+                    Err(Error::setting("precision", "bf16 inference needs Intel AMX, which this CPU does not have"))
+                }
             },
         }
     }

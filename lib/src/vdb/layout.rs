@@ -75,9 +75,10 @@ impl Layout {
             [3, l, z, y, x, 2] if l == pyramid_levels => {
                 check_fit([z, y, x]).map(|()| Layout::Pyramid { shape: [z, y, x], levels: l })
             }
-            [_] | [_, _] => {
-                Err(Error::format(values, format!("values of shape {shape:?} need their positions, an (N, 3) int32 array")))
-            }
+            [_] | [_, _] => Err(Error::format(
+                values,
+                format!("values of shape {shape:?} need their positions, an (N, 3) int32 array"),
+            )),
             _ => Err(Error::format(
                 values,
                 format!(
