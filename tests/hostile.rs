@@ -49,26 +49,6 @@ fn tool_fails(exe: &str, args: &[&str], env: &[(&str, &str)], path: &Path, needl
     assert!(elapsed < Duration::from_secs(2), "{exe} took {elapsed:?} to fail");
 }
 
-/// A `.npy` file: version `major`, the given header dictionary (padded to 64 bytes), then `data`.
-fn npy_bytes(major: u8, dict: &str, data: &[u8]) -> Vec<u8> {
-    let prefix = if major == 1 { 10 } else { 12 };
-    let mut header = dict.to_string();
-    while (prefix + header.len() + 1) % 64 != 0 {
-        header.push(' ');
-    }
-    header.push('\n');
-    let mut out = b"\x93NUMPY".to_vec();
-    out.extend_from_slice(&[major, 0]);
-    if major == 1 {
-        out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    } else {
-        out.extend_from_slice(&(header.len() as u32).to_le_bytes());
-    }
-    out.extend_from_slice(header.as_bytes());
-    out.extend_from_slice(data);
-    out
-}
-
 fn u8_dict(shape: &str) -> String {
     format!("{{'descr': '|u1', 'fortran_order': False, 'shape': {shape}, }}")
 }

@@ -105,23 +105,35 @@ pub fn write_tiny_repnet_config(path: &Path) {
     .unwrap();
 }
 
+/// The bytes of a `.npy` file built by hand, independently of the library's encoder, as numpy
+/// writes it: magic, version `major`.0, the header length (u16 for version 1, u32 from 2), the
+/// header dictionary padded with spaces and ended by a newline to a multiple of 64 bytes, `data`.
+pub fn npy_bytes(major: u8, dict: &str, data: &[u8]) -> Vec<u8> {
+    let prefix = if major == 1 { 10 } else { 12 };
+    let mut header = dict.to_string();
+    while (prefix + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut out = b"\x93NUMPY".to_vec();
+    out.extend_from_slice(&[major, 0]);
+    if major == 1 {
+        out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    } else {
+        out.extend_from_slice(&(header.len() as u32).to_le_bytes());
+    }
+    out.extend_from_slice(header.as_bytes());
+    out.extend_from_slice(data);
+    out
+}
+
 /// Writes a little-endian float32 `.npy` by hand, with no check of its values: for tests that need
 /// a file holding NaN or inf, which the library's writers refuse to produce.
 pub fn write_f32_npy_unchecked(path: &Path, shape: &[usize], data: &[f32]) {
     assert_eq!(shape.iter().product::<usize>(), data.len(), "shape and data disagree");
     let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
     let shape_text = if dims.len() == 1 { format!("({},)", dims[0]) } else { format!("({})", dims.join(", ")) };
-    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape_text}, }}");
-    // Magic (6) + version (2) + length (2) + header + '\n', padded with spaces to 64 bytes.
-    while (10 + header.len() + 1) % 64 != 0 {
-        header.push(' ');
-    }
-    header.push('\n');
-    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
-    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    bytes.extend_from_slice(header.as_bytes());
-    for v in data {
-        bytes.extend_from_slice(&v.to_le_bytes());
-    }
-    std::fs::write(path, bytes).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let dict = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape_text}, }}");
+    let values: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+    std::fs::write(path, npy_bytes(1, &dict, &values)).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
 }
