@@ -45,10 +45,18 @@ pub struct Materials {
     by_label: Vec<Option<Material>>,
 }
 
+/// An output's description of its materials when the built-in thesis table was used.
+pub const BUILT_IN_DESCRIPTION: &str = "thesis Table 3.1 (built in)";
+
 impl Materials {
-    /// How a tool's output names its materials: the file it was given, or the built-in table.
+    /// How a tool's output names its materials: the file it was given, or [`BUILT_IN_DESCRIPTION`].
     pub fn source_description(file: Option<&Path>) -> String {
-        file.map_or_else(|| "thesis Table 3.1 (built in)".to_string(), |p| p.display().to_string())
+        file.map_or_else(|| BUILT_IN_DESCRIPTION.to_string(), |p| p.display().to_string())
+    }
+
+    /// The materials file a [`Self::source_description`] names: `None` for the built-in table.
+    pub fn file_of_description(description: &str) -> Option<&str> {
+        (!description.starts_with("thesis Table 3.1")).then_some(description)
     }
 
     pub fn thesis_table() -> Self {

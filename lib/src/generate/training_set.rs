@@ -24,8 +24,6 @@ use std::time::Instant;
 
 /// The manifest's file name inside a set folder.
 pub const MANIFEST_FILE: &str = "manifest.json";
-/// The manifest's `materials` when the built-in thesis table was used.
-pub const BUILT_IN_MATERIALS: &str = "thesis Table 3.1 (built in)";
 /// The quantity the ground truth holds (mc-render's).
 pub const QUANTITY: &str = "diffuse body reflectance / (1 - F_d,ext), linear RGB, per surface voxel (mc-render)";
 
@@ -54,7 +52,8 @@ pub struct TrainingManifest {
     pub samples_per_volume: usize,
     /// Monte Carlo samples per voxel and channel.
     pub spp: u32,
-    /// The materials file the ground truth was rendered with, or [`BUILT_IN_MATERIALS`].
+    /// The materials file the ground truth was rendered with, or the built-in table's
+    /// [`BUILT_IN_DESCRIPTION`](crate::materials::BUILT_IN_DESCRIPTION).
     pub materials: String,
     pub generator: GeneratorRecord,
     /// [`QUANTITY`].
@@ -223,7 +222,7 @@ impl TrainingSetSettings {
             count,
             samples_per_volume: self.samples_per_volume,
             spp: self.spp,
-            materials: materials.map_or(BUILT_IN_MATERIALS.into(), |p| p.display().to_string()),
+            materials: Materials::source_description(materials),
             generator: GeneratorRecord { name: "training".into(), options: self.options.clone() },
             quantity: QUANTITY.into(),
             excluded_test_shapes_zyx: training::test_shapes(),
@@ -278,7 +277,7 @@ impl TrainingManifest {
 
     /// The materials file the ground truth was rendered with: `None` for the built-in table.
     pub fn materials_file(&self) -> Option<&str> {
-        (!self.materials.starts_with("thesis Table 3.1")).then_some(self.materials.as_str())
+        Materials::file_of_description(&self.materials)
     }
 }
 
