@@ -60,17 +60,23 @@ $(foreach x,$(ALL_CONFIGS),$(OUT)/config-$(x)/appearance.npy): $(OUT)/config-%/a
 $(foreach x,a b c,$(OUT)/config-$(x)/appearance.npy): $(wildcard $(RPNN_MODEL)/weights.safetensors)
 $(OUT)/config-c/appearance.npy: $(REPNET_CONFIG)
 
+# Stencils piped into the appearance network, $(call stencils-to-appearance,SOURCE ARGS,MODEL): the
+# stencils (35 kB a surface voxel, 1.4 GB for sphere5mm9) are never stored; the pipe holds a few
+# blocks. One stage, "stencils-rpnn": its time is both tools' together, its peak memory the larger
+# of the two. pipefail, so that a failure of query-stencils fails the stage too.
+define stencils-to-appearance
+	$(STAGE) stencils-rpnn -- bash -o pipefail -c '$(BIN)/query-stencils $(1) --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --quiet -o - | $(BIN)/rpnn-predict --precision $(RPNN_PRECISION) --model $(2) --stencils - --quiet -o $@'
+endef
+
 $(OUT)/config-a/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy | build rpnn-model-present
 	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
-	$(STAGE) stencils -- $(BIN)/query-stencils --source box --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --quiet -o $(@D)/stencils
-	$(STAGE) rpnn -- $(BIN)/rpnn-predict --precision $(RPNN_PRECISION) --model $(RPNN_MODEL) --stencils $(@D)/stencils --quiet -o $@
+	$(call stencils-to-appearance,--source box,$(RPNN_MODEL))
 	$(call finish-config)
 
 # B and B tuned: Gaussian stencils through the appearance model $(1).
 define gauss-config
 	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
-	$(STAGE) stencils -- $(BIN)/query-stencils --source gauss --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --pyramid $(OUT)/pyramid-gauss.npy --quiet -o $(@D)/stencils
-	$(STAGE) rpnn -- $(BIN)/rpnn-predict --precision $(RPNN_PRECISION) --model $(1) --stencils $(@D)/stencils --quiet -o $@
+	$(call stencils-to-appearance,--source gauss --pyramid $(OUT)/pyramid-gauss.npy,$(1))
 	$(call finish-config)
 endef
 
@@ -119,7 +125,6 @@ $(OUT)/config-d/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy | build
 define finish-config
 	cp $(OUT)/positions.npy $(@D)/positions.npy
 	$(BIN)/stage finish --log $(@D)/stages.jsonl --volume $(VOLUME_FILE) --quality "$(QUALITY)" -o $(@D)/log.json
-	rm -f $(@D)/stencils_stencils.npy
 endef
 
 $(OUT)/config-%/appearance.vdb: $(OUT)/config-%/appearance.npy

@@ -298,8 +298,17 @@ fn all_four_configs_at_draft_quality_and_their_settings() {
     assert!(n > 0, "no surface voxels");
     println!("{}: {n} surface voxels", scratch.name);
     let stages: Vec<Vec<String>> = CONFIGS.iter().map(|x| check_config(&scratch, x, &positions)).collect();
-    assert_eq!(stages[0], ["stencils", "rpnn"], "config-a stages");
-    assert_eq!(stages[1], ["stencils", "rpnn"], "config-b stages");
+    assert_eq!(stages[0], ["stencils-rpnn"], "config-a stages (stencils piped into the network)");
+    assert_eq!(stages[1], ["stencils-rpnn"], "config-b stages (stencils piped into the network)");
+    for x in ["a", "b"] {
+        let stored: Vec<_> = std::fs::read_dir(scratch.config(x))
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().ends_with("_stencils.npy"))
+            .map(|e| e.file_name())
+            .collect();
+        assert!(stored.is_empty(), "config-{x} piped its stencils, yet stored {stored:?}");
+    }
     assert!(stages[2].iter().any(|s| s.starts_with("repnet")), "config-c trains networks: {:?}", stages[2]);
     assert_eq!(stages[2].last().map(String::as_str), Some("rpnn"), "config-c stages {:?}", stages[2]);
     assert_eq!(stages[3], ["mc-render"], "config-d stages");

@@ -262,3 +262,91 @@ fn bad_input_fails_cleanly_and_writes_nothing() {
     npy::write_array(&StencilFiles::new(&prefix).positions, &[5, 3], &[0i32; 15]).unwrap();
     check(&m, &prefix, "5 positions for 2 stencils");
 }
+
+/// Runs rpnn-predict --stencils - on `stdin`; returns its output.
+fn predict_from_stdin(model: &Path, stdin: &[u8], out: &Path) -> std::process::Output {
+    use std::io::Write;
+    let mut child = std::process::Command::new(EXE)
+        .args(["--model", s(model), "--stencils", "-", "--quiet", "-o", s(out)])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The tool may stop reading at a bad header: a broken pipe here is its answer, not ours.
+    let _ = child.stdin.take().unwrap().write_all(stdin);
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn stencil_pipe_equals_the_files_and_bad_streams_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mut rng = Pcg32::new(29, 0);
+    let shape = [12, 8, 10];
+    let labels = (0..shape.iter().product::<usize>()).map(|_| (rng.next_u32() % 6) as u8).collect();
+    Volume::new(shape, labels, PRINTER_VOXEL_MM_XYZ).save(&d.join("v.npy"), None).unwrap();
+    // More voxels than one block of either tool (512 and 1024), so the stream spans blocks.
+    let centres: Vec<i32> = (0..1500)
+        .flat_map(|_| [rng.next_u32() % 12, rng.next_u32() % 8, rng.next_u32() % 10])
+        .map(|v| v as i32)
+        .collect();
+    npy::write_array(&d.join("p.npy"), &[1500, 3], &centres).unwrap();
+    let (volume_path, positions_path) = (d.join("v.npy"), d.join("p.npy"));
+    let query = |output: &str| {
+        let args = ["--source", "box", "--volume", s(&volume_path), "--positions", s(&positions_path), "--quiet"];
+        let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_query-stencils"));
+        command.args(args).args(["-o", output]);
+        command
+    };
+    let model = d.join("m");
+    rpnn::save_model(&model, &random_model(30), &ModelConfig::untrained(0)).unwrap();
+
+    // Files: query-stencils -o PREFIX, rpnn-predict --stencils PREFIX.
+    assert!(query(s(&d.join("st"))).output().unwrap().status.success());
+    run_ok(EXE, &["--model", s(&model), "--stencils", s(&d.join("st")), "--quiet", "-o", s(&d.join("files.npy"))]);
+    let file_bytes = std::fs::read(StencilFiles::new(&d.join("st")).stencils).unwrap();
+
+    // The stream is the stencil file's bytes exactly, and the prediction through it is the same.
+    let streamed = query("-").output().unwrap();
+    assert!(streamed.status.success(), "{}", String::from_utf8_lossy(&streamed.stderr));
+    assert!(streamed.stdout == file_bytes, "query-stencils -o - differs from PREFIX_stencils.npy");
+    let out = predict_from_stdin(&model, &streamed.stdout, &d.join("pipe.npy"));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(std::fs::read(d.join("pipe.npy")).unwrap(), std::fs::read(d.join("files.npy")).unwrap());
+
+    // Bad streams: each refused, naming standard input and the fault, with no output left.
+    let bad_out = d.join("bad.npy");
+    let refuse = |stdin: &[u8], needle: &str| {
+        let out = predict_from_stdin(&model, stdin, &bad_out);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "a bad stream ({needle}) was accepted");
+        assert!(stderr.contains("standard input") && stderr.contains(needle), "{needle:?} not in:\n{stderr}");
+        assert!(!bad_out.exists(), "output left behind after a bad stream ({needle})");
+    };
+    let bytes = &streamed.stdout;
+    refuse(&bytes[..bytes.len() - 1000], "cut short");
+    refuse(&bytes[..40], "cut short inside the .npy header");
+    refuse(&[bytes.as_slice(), b"x"].concat(), "extra data");
+    refuse(b"", "cut short inside the .npy header");
+    refuse(b"not a numpy stream at all", "magic");
+    refuse(
+        &common::npy_bytes(2, "{'descr': '<f4', 'fortran_order': False, 'shape': (1, 3, 9, 9, 3, 6, 2), }", &[])[..8],
+        "cut short",
+    );
+    let mut huge_header = b"\x93NUMPY\x02\x00".to_vec();
+    huge_header.extend_from_slice(&0xFFFF_FFF0u32.to_le_bytes());
+    refuse(&huge_header, "a .npy header of 4294967280 bytes");
+    let dict = "{'descr': '<f4', 'fortran_order': False, 'shape': (1000000000000000, 3, 9, 9, 3, 6, 2), }";
+    refuse(&common::npy_bytes(1, dict, &[]), "the appearance of 1000000000000000 voxels");
+    let dict = "{'descr': '<f4', 'fortran_order': False, 'shape': (2, 3, 9, 9, 3, 6, 1), }";
+    refuse(&common::npy_bytes(1, dict, &[0; 64]), "wrong shape");
+
+    // The writer's side: a reader that goes away makes query-stencils fail, naming its output.
+    let mut child =
+        query("-").stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("standard output"), "{stderr}");
+}

@@ -4,11 +4,12 @@ use clap::{Parser, ValueEnum};
 use printvol::log::{Log, run_tool};
 use printvol::materials::Materials;
 use printvol::repnet::RepnetStencils;
-use printvol::stencil::{self, BoxStencils, GaussStencils, StencilFiles, StencilSource};
+use printvol::stencil::{self, BoxStencils, GaussStencils, StencilFiles, StencilOutput, StencilSource};
 use printvol::volume::Volume;
 use printvol::{Error, Result};
 use printvol_bins::{MaterialsArg, QuietArg, ShardArg, refuse_output_over_input};
 use serde_json::json;
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -38,6 +39,10 @@ enum Source {
 ///
 /// Writes PREFIX_stencils.npy float32 (N, 3, 9, 9, 3, 6, 2), PREFIX_positions.npy int32 (N, 3)
 /// (z, y, x) and last PREFIX_out_shape.npy int64 (3,), the volume's shape (z, y, x).
+///
+/// -o - writes the stencils' .npy alone to standard output, block by block, for a pipe into
+/// `rpnn-predict --stencils -` (no positions or out-shape file: the rows are in the order of
+/// --positions). The pipe never holds more than a few blocks, whatever N.
 ///
 /// --shard i/n does only the rows Shard::range(N) of --positions: the three files hold that
 /// slice, with the same values as those rows of the unsharded run. rpnn-predict runs on them as
@@ -75,7 +80,8 @@ struct Args {
     #[command(flatten)]
     quiet: QuietArg,
 
-    /// Output prefix: writes PREFIX_stencils.npy, PREFIX_positions.npy, PREFIX_out_shape.npy.
+    /// Output prefix: writes PREFIX_stencils.npy, PREFIX_positions.npy, PREFIX_out_shape.npy;
+    /// `-` writes the stencils to standard output.
     #[arg(short = 'o', long = "output", value_name = "PREFIX")]
     output: PathBuf,
 }
@@ -93,11 +99,19 @@ fn run(args: &Args) -> Result<()> {
     if args.source == Source::Box && args.pyramid.is_some() {
         return Err(Error::invalid("--pyramid is only used by --source gauss"));
     }
+    let to_stdout = args.output.as_os_str() == "-";
+    if to_stdout && std::io::stdout().is_terminal() {
+        return Err(Error::invalid(
+            "-o - writes binary stencils to standard output, which is a terminal: pipe it into rpnn-predict --stencils -",
+        ));
+    }
     let files = StencilFiles::new(&args.output);
     let mut inputs = vec![args.volume.as_path(), args.positions.as_path()];
     inputs.extend(args.pyramid.as_deref());
     inputs.extend(args.materials.materials.as_deref());
-    refuse_output_over_input(&[&files.stencils, &files.positions, &files.out_shape], &inputs)?;
+    if !to_stdout {
+        refuse_output_over_input(&[&files.stencils, &files.positions, &files.out_shape], &inputs)?;
+    }
     let materials = Materials::load_or_default(args.materials.materials.as_deref())?;
     let volume = Volume::load_checked(&args.volume, &materials)?;
     let mut positions = stencil::read_positions(&args.positions, volume.shape)?;
@@ -137,14 +151,21 @@ fn run(args: &Args) -> Result<()> {
         }
     };
     let prepare_s = start.elapsed().as_secs_f64();
-    if let Some(dir) = StencilFiles::new(&args.output).stencils.parent().filter(|d| !d.as_os_str().is_empty())
+    if let Some(dir) = files.stencils.parent().filter(|d| !d.as_os_str().is_empty())
+        && !to_stdout
         && !dir.is_dir()
     {
         return Err(Error::format(dir, "the output prefix's folder does not exist"));
     }
     let bar = log.progress(positions.len() as u64, "stencils");
     let query = Instant::now();
-    stencil::write_stencils(&args.output, volume.shape, &positions, source.as_ref(), &bar)?;
+    if to_stdout {
+        let mut stdout = std::io::BufWriter::with_capacity(1 << 20, std::io::stdout());
+        let output = StencilOutput::Stream { name: "standard output", writer: &mut stdout };
+        stencil::write_stencils(output, volume.shape, &positions, source.as_ref(), &bar)?;
+    } else {
+        stencil::write_stencils(StencilOutput::Files(&args.output), volume.shape, &positions, source.as_ref(), &bar)?;
+    }
     bar.finish_and_clear();
     let query_s = query.elapsed().as_secs_f64();
     let source_name = match args.source {
@@ -158,7 +179,7 @@ fn run(args: &Args) -> Result<()> {
                "shard": args.shard.shard.map(|s| s.to_string()), "total": total, "out_shape": volume.shape,
                "prepare_s": prepare_s, "query_and_write_s": query_s,
                "voxels_per_s": positions.len() as f64 / query_s.max(1e-9),
-               "output": StencilFiles::new(&args.output).stencils}),
+               "output": if to_stdout { PathBuf::from("-") } else { files.stencils }}),
     );
     Ok(())
 }

@@ -32,7 +32,9 @@ struct Args {
     #[arg(long, value_name = "DIR")]
     model: Option<PathBuf>,
 
-    /// Stencil prefix of query-stencils: reads PREFIX_stencils.npy (and checks PREFIX_positions.npy).
+    /// Stencil prefix of query-stencils: reads PREFIX_stencils.npy (and checks PREFIX_positions.npy);
+    /// `-` reads the stencils' .npy from standard input (query-stencils -o - | rpnn-predict
+    /// --stencils - ...), block by block.
     #[arg(long, value_name = "PREFIX")]
     stencils: Option<PathBuf>,
 
@@ -113,13 +115,18 @@ fn predict(args: &Args) -> Result<()> {
             json!({"message": format!("model {} is UNTRAINED: its predictions are meaningless", config.name)}),
         );
     }
-    let mut reader = StencilReader::open(&prefix)?;
+    let mut reader = if prefix.as_os_str() == "-" { StencilReader::stdin()? } else { StencilReader::open(&prefix)? };
     if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty())
         && !dir.is_dir()
     {
         return Err(Error::format(dir, "the output folder does not exist"));
     }
     let n = reader.len();
+    printvol::limits::check_allocation(
+        &format!("the appearance of {n} voxels"),
+        reader.path(),
+        n as u128 * (CHANNELS * std::mem::size_of::<f32>()) as u128,
+    )?;
     let mut appearance = vec![0f32; n * CHANNELS];
     let bar = log.progress(n as u64, "appearance");
     let start = Instant::now();

@@ -267,6 +267,19 @@ pub fn write_array_in<T: AutoSerialize + Clone + 'static>(
     tx.write(path, |w| encode(w, &shape_u64, data))
 }
 
+/// The `.npy` header of a C-order float32 array of `shape`: what precedes its data, in a file or in
+/// a stream.
+pub fn f32_header(shape: &[usize]) -> std::io::Result<Vec<u8>> {
+    let shape: Vec<u64> = shape.iter().map(|&d| d as u64).collect();
+    let mut header = Vec::new();
+    npyz::WriteOptions::new_header_only()
+        .dtype(f32::default_dtype())
+        .shape(&shape)
+        .writer(&mut header)
+        .write_header_only()?;
+    Ok(header)
+}
+
 /// Streams a large float32 array to disk block by block, at any offsets, in any order.
 ///
 /// The header is written first and the file is sized up front; [`Self::finish`] renames it onto
@@ -286,15 +299,8 @@ pub struct NpyBlockWriter {
 impl NpyBlockWriter {
     pub fn create(path: &Path, shape: &[usize]) -> Result<Self> {
         let mut temp = create_temp_beside(path)?;
-        let shape_u64: Vec<u64> = shape.iter().map(|&d| d as u64).collect();
-        let mut header = Vec::new();
-        npyz::WriteOptions::new_header_only()
-            .dtype(f32::default_dtype())
-            .shape(&shape_u64)
-            .writer(&mut header)
-            .write_header_only()
-            .map_err(|e| Error::io(path, e))?;
-        let len: u64 = shape_u64.iter().product();
+        let header = f32_header(shape).map_err(|e| Error::io(path, e))?;
+        let len: u64 = shape.iter().map(|&d| d as u64).product();
         let file = temp.as_file_mut();
         file.write_all(&header).map_err(|e| Error::io(path, e))?;
         file.set_len(header.len() as u64 + 4 * len).map_err(|e| Error::io(path, e))?;

@@ -45,6 +45,7 @@ use crate::surface::Positions;
 use crate::{Error, Result};
 use indicatif::ProgressBar;
 use rayon::prelude::*;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Cells per axis (z, y, x) of every level.
@@ -118,31 +119,77 @@ pub fn read_positions(path: &Path, shape: [usize; 3]) -> Result<Vec<[usize; 3]>>
     Ok(positions.indices())
 }
 
-/// Voxels per block handed to the workers and written to disk at once (35 kB each, 18 MB a block).
+/// Voxels per block handed to the workers and written at once (35 kB each, 18 MB a block).
 const BLOCK: usize = 512;
 
-/// Computes the stencils of `positions` from `source` and writes the three files of `prefix`:
-/// stencils, then positions, then the out shape, each atomically. On error nothing new is left.
+/// Where [`write_stencils`] puts the stencils.
+pub enum StencilOutput<'a> {
+    /// The three files of a prefix, each written atomically.
+    Files(&'a Path),
+    /// The stencils' `.npy` alone, written in order to a stream (`query-stencils -o -` to
+    /// standard output, read by `rpnn-predict --stencils -`), named `name` in errors. The positions
+    /// are the caller's: the rows come in their order.
+    Stream { name: &'a str, writer: &'a mut (dyn Write + Send) },
+}
+
+/// Where the ordered blocks of values go: a file written at offsets, or a stream.
+enum Sink<'a> {
+    File(NpyBlockWriter),
+    Stream { name: &'a str, writer: &'a mut (dyn Write + Send) },
+}
+
+impl Sink<'_> {
+    fn write(&mut self, offset: usize, values: &[f32]) -> Result<()> {
+        match self {
+            Sink::File(file) => file.write_block(offset, values),
+            Sink::Stream { name, writer } => {
+                let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+                writer.write_all(&bytes).map_err(|e| Error::io(*name, e))
+            }
+        }
+    }
+
+    fn finish(self) -> Result<()> {
+        match self {
+            Sink::File(file) => file.finish(),
+            Sink::Stream { name, writer } => writer.flush().map_err(|e| Error::io(name, e)),
+        }
+    }
+}
+
+/// Computes the stencils of `positions` from `source` and writes them to `output`: for a prefix,
+/// the stencils, then the positions, then the out shape, each atomically, and on error nothing new
+/// is left; for a stream, the stencils' `.npy`, whose end is missing if it fails part way (the
+/// reader reports it as cut short).
 pub fn write_stencils(
-    prefix: &Path,
+    output: StencilOutput,
     shape: [usize; 3],
     positions: &[[usize; 3]],
     source: &dyn StencilSource,
     progress: &ProgressBar,
 ) -> Result<()> {
-    let files = StencilFiles::new(prefix);
     let n = positions.len();
-    let mut writer = NpyBlockWriter::create(&files.stencils, &stencils_shape(n))?;
+    let (sink, prefix) = match output {
+        StencilOutput::Files(prefix) => {
+            (Sink::File(NpyBlockWriter::create(&StencilFiles::new(prefix).stencils, &stencils_shape(n))?), Some(prefix))
+        }
+        StencilOutput::Stream { name, writer } => {
+            let header = npy::f32_header(&stencils_shape(n)).map_err(|e| Error::io(name, e))?;
+            writer.write_all(&header).map_err(|e| Error::io(name, e))?;
+            (Sink::Stream { name, writer }, None)
+        }
+    };
     // The workers fill one block while a writer thread stores the previous one.
     let (to_writer, blocks) = std::sync::mpsc::sync_channel::<(usize, Vec<f32>)>(1);
     let (recycle, spare) = std::sync::mpsc::channel::<Vec<f32>>();
-    let writer = std::thread::scope(|scope| -> Result<NpyBlockWriter> {
-        let thread = scope.spawn(move || -> Result<NpyBlockWriter> {
+    let sink = std::thread::scope(|scope| -> Result<Sink> {
+        let thread = scope.spawn(move || -> Result<Sink> {
+            let mut sink = sink;
             for (offset, buffer) in blocks {
-                writer.write_block(offset, &buffer)?;
+                sink.write(offset, &buffer)?;
                 let _ = recycle.send(buffer);
             }
-            Ok(writer)
+            Ok(sink)
         });
         let mut failure = None;
         for (b, block) in positions.chunks(BLOCK).enumerate() {
@@ -169,7 +216,9 @@ pub fn write_stencils(
             None => written,
         }
     })?;
-    writer.finish()?;
+    sink.finish()?;
+    let Some(prefix) = prefix else { return Ok(()) };
+    let files = StencilFiles::new(prefix);
     let rows: Vec<[i32; 3]> = positions.iter().map(|p| p.map(|v| v as i32)).collect();
     let rest = Positions::write(&files.positions, &rows).and_then(|()| {
         let dims: Vec<i64> = shape.iter().map(|&d| d as i64).collect();
