@@ -207,7 +207,7 @@ fn config_a_in_three_merged_shards_is_the_unsharded_run_byte_for_byte() {
     }
 
     let merged = dir.path().join("merged.npy");
-    let mut args = vec!["--kind", "plain", "--quiet", "-o", merged.to_str().unwrap()];
+    let mut args = vec!["--kind", "plain", "--positions", &input.1, "--quiet", "-o", merged.to_str().unwrap()];
     args.extend(parts.iter().map(|p| p.to_str().unwrap()));
     run_ok(MERGE, &args);
     assert!(std::fs::read(&merged).unwrap() == std::fs::read(&whole_out).unwrap(), "the merged appearance differs");
@@ -216,13 +216,20 @@ fn config_a_in_three_merged_shards_is_the_unsharded_run_byte_for_byte() {
     // nothing is written.
     let bad = dir.path().join("bad.npy");
     let other = file(&whole, "positions");
-    let out = run_tool(
-        MERGE,
-        &["--kind", "plain", "-o", bad.to_str().unwrap(), parts[0].to_str().unwrap(), other.to_str().unwrap()],
-    );
+    let plain = |files: &[&Path]| {
+        let mut args = vec!["--kind", "plain", "--positions", &input.1, "-o", bad.to_str().unwrap()];
+        args.extend(files.iter().map(|p| p.to_str().unwrap()));
+        run_tool(MERGE, &args)
+    };
+    let out = plain(&[&parts[0], &parts[1], &other]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains(other.to_str().unwrap()), "{err}");
+    assert!(!bad.exists());
+    // Shards that do not cover the positions: one missing (shard 0/2 of N has other rows than 0/3).
+    let out = plain(&[&parts[0], &parts[1]]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.code() == Some(1) && err.contains("not the shards 0/2"), "{err}");
     assert!(!bad.exists());
 }
 

@@ -13,10 +13,11 @@ use printvol::materials::{AIR, BLACK, CYAN, MAGENTA, WHITE, YELLOW};
 use printvol::volume::{PRINTER_VOXEL_MM_XYZ, Volume};
 use serde_json::Value;
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 const EXE: &str = env!("CARGO_BIN_EXE_make-training-set");
+const MERGE: &str = env!("CARGO_BIN_EXE_merge-shards");
 const BORDER: usize = 2;
 
 fn voxel_zyx() -> [f64; 3] {
@@ -614,5 +615,68 @@ fn bad_arguments_fail_cleanly() {
         &["--count", "1", "--options", "{\"size_mm\": [4, 2]}", "--quiet", "-o", o],
         "size_mm",
         Some(&manifest),
+    );
+}
+
+#[test]
+fn two_shards_into_one_folder_merge_into_the_unsharded_set() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    tiny_run(d, &["--shard", "1/2"]);
+    tiny_run(d, &["--shard", "0/2"]);
+    assert!(!d.join("manifest.json").exists(), "a shard wrote the whole set's manifest");
+    let part = |i: usize| d.join(format!("manifest.shard-{i}-of-2.json"));
+    let merge = |parts: &[PathBuf], out: &Path| {
+        let mut args = vec!["--kind".to_string(), "training-set".into(), "--quiet".into(), "-o".into()];
+        args.push(out.to_str().unwrap().into());
+        args.extend(parts.iter().map(|p| p.to_str().unwrap().to_string()));
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        common::run_tool(MERGE, &args)
+    };
+    let out = merge(&[part(0), part(1)], &d.join("manifest.json"));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // The volumes' files are the whole run's byte for byte, and the manifest is too, but for its
+    // seconds.
+    for e in std::fs::read_dir(tiny().path()).unwrap().chain(std::fs::read_dir(tiny().path().join("volumes")).unwrap())
+    {
+        let path = e.unwrap().path();
+        if path.is_file() && path.file_name().unwrap() != "manifest.json" {
+            let rel = path.strip_prefix(tiny().path()).unwrap();
+            assert!(
+                std::fs::read(&path).unwrap() == std::fs::read(d.join(rel)).unwrap(),
+                "{rel:?} differs when sharded"
+            );
+        }
+    }
+    assert_eq!(untimed(manifest(d)), untimed(manifest(tiny().path())));
+
+    // Parts out of order, a part missing, a part of another set: refused naming the file.
+    let bad = d.join("bad.json");
+    let refused = |parts: &[PathBuf], needle: &str, file: &Path| {
+        let out = merge(parts, &bad);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && err.contains(needle) && err.contains(file.to_str().unwrap()),
+            "{needle}: {err}"
+        );
+        assert!(!bad.exists());
+    };
+    refused(&[part(1), part(0)], "expected 0/2", &part(1));
+    refused(&[part(0)], "expected 0/1", &part(0));
+    let other = tempfile::tempdir().unwrap();
+    tiny_run(other.path(), &["--shard", "1/2", "--first", "5"]);
+    refused(
+        &[part(0), other.path().join("manifest.shard-1-of-2.json")],
+        "not a shard of the same set",
+        &other.path().join("manifest.shard-1-of-2.json"),
+    );
+    refused(&[d.join("manifest.json")], "a whole set's manifest", &d.join("manifest.json"));
+    // A shard with no volumes is refused before anything is made.
+    let empty = d.join("empty");
+    common::assert_fails_cleanly(
+        EXE,
+        &["--count", "2", "--shard", "2/3", "--quiet", "-o", empty.to_str().unwrap()],
+        "no volumes",
+        Some(&empty.join("manifest.shard-2-of-3.json")),
     );
 }

@@ -7,7 +7,7 @@ use printvol::generate::training::TrainingOptions;
 use printvol::generate::training_set::TrainingSetSettings;
 use printvol::log::{Log, run_tool};
 use printvol::materials::Materials;
-use printvol_bins::{MaterialsArg, QuietArg};
+use printvol_bins::{MaterialsArg, QuietArg, ShardArg};
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -29,6 +29,11 @@ use std::path::PathBuf;
 /// and DIR/<id>_appearance.npy (K, 3) float32 linear RGB; then DIR/manifest.json listing every item.
 /// The five test volumes of make-volumes never occur (a draw with one of their shapes is redrawn).
 /// Stencils are not computed here: run `query-stencils --source box` on positions and volume.
+///
+/// --shard i/n makes only the volumes of slice i of first..first+count (the same files as the
+/// whole run's) and writes DIR/manifest.shard-<i>-of-<n>.json instead of DIR/manifest.json; the n
+/// shards may write into one folder, and `merge-shards --kind training-set -o DIR/manifest.json
+/// DIR/manifest.shard-*-of-<n>.json` (in shard order) joins their manifests.
 #[derive(Parser)]
 #[command(version, about = "Random training volumes and their Monte Carlo ground truth for the RPNN")]
 struct Args {
@@ -55,6 +60,8 @@ struct Args {
     #[command(flatten)]
     materials: MaterialsArg,
     #[command(flatten)]
+    shard: ShardArg,
+    #[command(flatten)]
     quiet: QuietArg,
     /// Output folder (created if missing).
     #[arg(short, long)]
@@ -78,16 +85,30 @@ fn main() -> std::process::ExitCode {
         let settings = TrainingSetSettings { options, samples_per_volume: args.samples_per_volume, spp: args.spp };
         settings.check()?;
         let materials = Materials::load_or_default(args.materials.materials.as_deref())?;
+        let indices = match args.shard.shard {
+            None => args.first..args.first + args.count,
+            Some(shard) => {
+                let range = shard.range(args.count as usize);
+                if range.is_empty() {
+                    return Err(Error::setting(
+                        "shard",
+                        format!("{shard}: no volumes ({} volumes in {} shards)", args.count, shard.count),
+                    ));
+                }
+                args.first + range.start as u64..args.first + range.end as u64
+            }
+        };
         let volumes_dir = args.output.join("volumes");
         std::fs::create_dir_all(&volumes_dir).map_err(|e| Error::io(&volumes_dir, e))?;
         log.event(
             "start",
             json!({"output": args.output, "count": args.count, "first": args.first, "seed": args.seed,
+                   "shard": args.shard.shard.map(|s| s.to_string()),
                    "samples_per_volume": args.samples_per_volume, "spp": args.spp, "options": settings.options}),
         );
-        let bar = log.progress(args.count, "volumes");
+        let bar = log.progress(indices.end - indices.start, "volumes");
         let mut items = Vec::new();
-        for index in args.first..args.first + args.count {
+        for index in indices {
             let item = settings.make_item(&args.output, &materials, index)?;
             bar.suspend(|| {
                 log.event(
@@ -102,8 +123,9 @@ fn main() -> std::process::ExitCode {
             bar.inc(1);
         }
         bar.finish_and_clear();
-        let manifest =
+        let mut manifest =
             settings.manifest(args.first, args.count, args.materials.materials.as_deref(), items, log.elapsed_s());
+        manifest.shard = args.shard.shard;
         manifest.write(&args.output)?;
         log.event(
             "done",

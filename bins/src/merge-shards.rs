@@ -2,6 +2,7 @@
 //! one unsharded run writes, byte for byte.
 
 use clap::{Parser, ValueEnum};
+use printvol::generate::training_set::TrainingManifest;
 use printvol::log::{Log, run_tool};
 use printvol::transport::merge_appearance_shards;
 use printvol::transport::output::side_path;
@@ -17,8 +18,14 @@ enum Kind {
     Appearance,
     /// (N_i, C) float32 .npy files without a sidecar, e.g. rpnn-predict's OUT.npy of each shard's
     /// stencils (query-stencils --shard i/n): concatenated in the order given, with the column
-    /// counts and dtype checked. Nothing records which shard a file is, so the order is the caller's.
+    /// counts and dtype checked, and each file's row count checked against its shard's slice of
+    /// --positions (so a missing or extra shard is refused). Shards of equal length cannot be told
+    /// apart, so their order is the caller's.
     Plain,
+    /// The manifests DIR/manifest.shard-<i>-of-<n>.json of make-training-set --shard i/n (the
+    /// volumes' files are already in place): checked to be the shards of one set, in order, and
+    /// joined into -o DIR/manifest.json, what the unsharded run writes but for its seconds.
+    TrainingSet,
 }
 
 /// Checks from their sidecars that SHARD... are the shards 0/n … (n-1)/n, in that order, of one
@@ -33,6 +40,9 @@ struct Args {
     quiet: QuietArg,
     #[arg(short, long)]
     output: PathBuf,
+    /// For --kind plain: the unsharded run's positions (N, 3), whose N the shards must cover.
+    #[arg(long, value_name = "P.npy")]
+    positions: Option<PathBuf>,
     /// The shards' main outputs (e.g. appearance.npy of each), shard 0 first.
     #[arg(required = true, value_name = "SHARD")]
     shards: Vec<PathBuf>,
@@ -72,14 +82,36 @@ fn main() -> std::process::ExitCode {
                 );
             }
             Kind::Plain => {
+                let positions = args.positions.as_ref().ok_or_else(|| {
+                    printvol::Error::invalid("--kind plain needs --positions P.npy, the unsharded run's positions")
+                })?;
                 let o = [args.output.as_path()];
-                let i: Vec<&std::path::Path> = args.shards.iter().map(|p| p.as_path()).collect();
+                let mut i: Vec<&std::path::Path> = args.shards.iter().map(|p| p.as_path()).collect();
+                i.push(positions);
                 refuse_output_over_input(&o, &i)?;
-                let (rows, columns) = printvol::io::shard::merge_plain_shards(&args.shards, &args.output)?;
+                let total = printvol::surface::Positions::read(positions, None)?.len();
+                let (rows, columns) = printvol::io::shard::merge_plain_shards(&args.shards, total, &args.output)?;
                 log.event(
                     "done",
                     json!({"output": args.output, "kind": "plain", "shards": args.shards.len(),
                            "rows": rows, "columns": columns}),
+                );
+            }
+            Kind::TrainingSet => {
+                let o = [args.output.as_path()];
+                let i: Vec<&std::path::Path> = args.shards.iter().map(|p| p.as_path()).collect();
+                refuse_output_over_input(&o, &i)?;
+                let parts = args
+                    .shards
+                    .iter()
+                    .map(|p| Ok((p.clone(), TrainingManifest::read_file(p)?)))
+                    .collect::<printvol::Result<Vec<_>>>()?;
+                let merged = TrainingManifest::merge_shards(&parts)?;
+                merged.write_to(&args.output)?;
+                log.event(
+                    "done",
+                    json!({"output": args.output, "kind": "training-set", "shards": args.shards.len(),
+                           "volumes": merged.items.len(), "samples": merged.total_samples}),
                 );
             }
         }

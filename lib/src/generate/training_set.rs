@@ -12,6 +12,7 @@
 use super::training::{self, TrainingOptions};
 use crate::io::json::write_json;
 use crate::io::npy::{Finite, write_array, write_array_checked};
+use crate::io::shard::Shard;
 use crate::materials::Materials;
 use crate::rng::{Pcg32, splitmix64};
 use crate::surface::{self, Positions};
@@ -19,7 +20,7 @@ use crate::transport::{RenderSettings, render};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// The manifest's file name inside a set folder.
@@ -66,7 +67,20 @@ pub struct TrainingManifest {
     pub seconds: f64,
     /// Wall time of the renderings, seconds (rounded to ms).
     pub render_seconds: f64,
+    /// The shard of the volumes `first..first + count` that this manifest lists
+    /// (`make-training-set --shard i/n`, written as [`manifest_file`]); absent in a whole set.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<Shard>,
     pub items: Vec<TrainingItem>,
+}
+
+/// The manifest's file name: `manifest.json` for a whole set, `manifest.shard-<i>-of-<n>.json` for
+/// a shard's part, which `merge-shards --kind training-set` joins into `manifest.json`.
+pub fn manifest_file(shard: Option<Shard>) -> String {
+    match shard {
+        None => MANIFEST_FILE.to_string(),
+        Some(s) => format!("manifest.shard-{}-of-{}.json", s.index, s.count),
+    }
 }
 
 /// The generator of a set's volumes.
@@ -229,15 +243,22 @@ impl TrainingSetSettings {
             total_samples: items.iter().map(|item| item.samples).sum(),
             seconds: round3(seconds),
             render_seconds: round3(items.iter().map(|item| item.seconds_render).sum()),
+            shard: None,
             items,
         }
     }
 }
 
 impl TrainingManifest {
-    /// Writes `dir/manifest.json` (atomically), every object's keys sorted.
+    /// Writes `dir/manifest.json`, or a shard's `dir/`[`manifest_file`], atomically, every
+    /// object's keys sorted.
     pub fn write(&self, dir: &Path) -> Result<()> {
-        let path = dir.join(MANIFEST_FILE);
+        self.write_to(&dir.join(manifest_file(self.shard)))
+    }
+
+    /// Writes the manifest to `path` (atomically), every object's keys sorted.
+    pub fn write_to(&self, path: &Path) -> Result<()> {
+        let path = path.to_path_buf();
         let value = serde_json::to_value(self)
             .map_err(|e| Error::format(&path, format!("cannot encode the training-set manifest: {e}")))?;
         write_json(&path, &value)
@@ -246,7 +267,12 @@ impl TrainingManifest {
     /// Reads `dir/manifest.json`; an error names the file and, for a missing or mistyped field,
     /// the field (and the item).
     pub fn read(dir: &Path) -> Result<TrainingManifest> {
-        let path = dir.join(MANIFEST_FILE);
+        Self::read_file(&dir.join(MANIFEST_FILE))
+    }
+
+    /// Reads a manifest file (a whole set's or a shard's part).
+    pub fn read_file(path: &Path) -> Result<TrainingManifest> {
+        let path = path.to_path_buf();
         let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
         let bad = |message: String| Error::format(&path, message);
         let mut value: serde_json::Value =
@@ -273,6 +299,53 @@ impl TrainingManifest {
             serde_json::from_value(value).map_err(|e| bad(format!("not a training-set manifest: {e}")))?;
         manifest.items = items;
         Ok(manifest)
+    }
+
+    /// Joins the manifests of the shards `0/n … (n−1)/n` of one set (`parts`, in that order, each
+    /// named in errors by its path) into the whole set's: the items in shard order, the sample
+    /// counts and seconds summed. Refuses, naming the file, a part that is not shard i/n of the
+    /// same set (seed, range, settings, generator, materials, version) or whose items are not
+    /// exactly its shard's volumes.
+    pub fn merge_shards(parts: &[(PathBuf, TrainingManifest)]) -> Result<TrainingManifest> {
+        let Some((first_path, first)) = parts.first() else {
+            return Err(Error::invalid("no shards to merge"));
+        };
+        let count = parts.len();
+        // Everything but the items, their sums and the shard must agree.
+        let settings = |m: &TrainingManifest| {
+            let mut m = m.clone();
+            (m.items, m.shard, m.total_samples, m.seconds, m.render_seconds) = (Vec::new(), None, 0, 0.0, 0.0);
+            m
+        };
+        let reference = settings(first);
+        let mut merged = reference.clone();
+        for (index, (path, part)) in parts.iter().enumerate() {
+            let bad = |message: String| Err(Error::format(path, message));
+            match part.shard {
+                Some(s) if s == (Shard { index, count }) => {}
+                Some(s) => {
+                    return bad(format!("shard {s}, but it is part {index} of {count} given: expected {index}/{count}"));
+                }
+                None => return bad("a whole set's manifest, not a shard's".into()),
+            }
+            if settings(part) != reference {
+                return bad(format!(
+                    "not a shard of the same set as {} (seed, range, settings or materials differ)",
+                    first_path.display()
+                ));
+            }
+            let range = Shard { index, count }.range(part.count as usize);
+            let want: Vec<u64> = range.map(|i| part.first + i as u64).collect();
+            let got: Vec<u64> = part.items.iter().map(|item| item.index).collect();
+            if got != want {
+                return bad(format!("its items are volumes {got:?}, but shard {index}/{count} is volumes {want:?}"));
+            }
+            merged.total_samples += part.total_samples;
+            merged.seconds = round3(merged.seconds + part.seconds);
+            merged.render_seconds = round3(merged.render_seconds + part.render_seconds);
+            merged.items.extend(part.items.iter().cloned());
+        }
+        Ok(merged)
     }
 
     /// The materials file the ground truth was rendered with: `None` for the built-in table.

@@ -67,20 +67,35 @@ impl FromStr for Shard {
 }
 
 /// Joins `parts`, each an (N_i, C) float32 `.npy` (e.g. rpnn-predict's output of one shard's
-/// stencils), into one (ΣN_i, C) array at `output`, rows in the order given, written atomically.
-/// A part that is not 2-D float32, or whose C differs from the first part's, is refused naming
-/// the file, and nothing is written. Returns the merged shape (rows, columns).
-pub fn merge_plain_shards(parts: &[PathBuf], output: &Path) -> Result<(usize, usize)> {
+/// stencils), the shards `0/n … (n−1)/n` of a run over `total` rows, into one (total, C) array at
+/// `output`, rows in the order given, written atomically. Part i must hold exactly the
+/// `Shard::range(total)` rows of shard i/n (n = the number of parts), so missing, extra or foreign
+/// shards are refused; parts of equal length cannot be told apart, so their order is the caller's.
+/// A part that is not 2-D float32, or whose C differs from the first part's, is refused naming the
+/// file, and nothing is written. Returns the merged shape (rows, columns).
+pub fn merge_plain_shards(parts: &[PathBuf], total: usize, output: &Path) -> Result<(usize, usize)> {
     let Some(first) = parts.first() else {
         return Err(Error::invalid("no shards to merge"));
     };
+    let count = parts.len();
     let mut columns = None;
     let (mut rows, mut data) = (0usize, Vec::new());
-    for part in parts {
+    for (index, part) in parts.iter().enumerate() {
         let a = crate::io::npy::read_array::<f32>(part)?;
         let [n, c] = a.shape[..] else {
             return Err(Error::format(part, format!("shape {:?}: expected (N, C)", a.shape)));
         };
+        let expected = Shard { index, count }.range(total).len();
+        if n != expected {
+            return Err(Error::format(
+                part,
+                format!(
+                    "{n} rows, but shard {index}/{count} of {total} rows has {expected}: \
+                     not the shards 0/{count} … {}/{count} of this run, in order",
+                    count - 1
+                ),
+            ));
+        }
         match columns {
             None => columns = Some(c),
             Some(c0) if c0 != c => {
@@ -130,12 +145,22 @@ mod tests {
         crate::io::npy::write_array(&p("b.npy"), &[1, 3], &[7f32, 8., 9.]).unwrap();
         crate::io::npy::write_array(&p("c.npy"), &[1, 2], &[7f32, 8.]).unwrap();
         crate::io::npy::write_array(&p("d.npy"), &[1, 3], &[7i32, 8, 9]).unwrap();
-        assert_eq!(merge_plain_shards(&[p("a.npy"), p("b.npy")], &p("m.npy")).unwrap(), (3, 3));
+        assert_eq!(merge_plain_shards(&[p("a.npy"), p("b.npy")], 3, &p("m.npy")).unwrap(), (3, 3));
         let m = crate::io::npy::read_array::<f32>(&p("m.npy")).unwrap();
         assert_eq!((m.shape, m.data), (vec![3, 3], (1..=9).map(|v| v as f32).collect::<Vec<_>>()));
         for bad in ["c.npy", "d.npy"] {
-            let err = merge_plain_shards(&[p("a.npy"), p(bad)], &p("x.npy")).unwrap_err().to_string();
+            let err = merge_plain_shards(&[p("a.npy"), p(bad)], 3, &p("x.npy")).unwrap_err().to_string();
             assert!(err.contains(bad), "{err}");
+            assert!(!p("x.npy").exists());
+        }
+        // Shards that do not cover the rows: one missing, one too many, the wrong order.
+        for (parts, total, bad) in [
+            (vec![p("a.npy")], 3, "a.npy"),
+            (vec![p("a.npy"), p("b.npy"), p("b.npy")], 3, "a.npy"),
+            (vec![p("b.npy"), p("a.npy")], 3, "b.npy"),
+        ] {
+            let err = merge_plain_shards(&parts, total, &p("x.npy")).unwrap_err().to_string();
+            assert!(err.contains(bad) && err.contains("rows"), "{err}");
             assert!(!p("x.npy").exists());
         }
     }
