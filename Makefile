@@ -15,7 +15,7 @@ PYTHON  := .venv/bin/python
 GENERATED_VOLUMES := edge checker stripes colorchecker sphere5mm9
 
 .DEFAULT_GOAL := help
-.PHONY: help build run volumes pyramid surface config-a config-b config-c config-d rpnn-model rpnn-model-present test bench update-golden venv clean
+.PHONY: help build run volumes pyramid surface config-a config-b config-c config-d rpnn-model rpnn-model-present test test-slurm bench update-golden venv clean
 
 # `make help` prints the `## usage -- what it does` comments written above the targets, in the order
 # of the Makefile and then pipelines/*.mk; a `## ` line without ` -- ` continues the one before.
@@ -60,6 +60,10 @@ venv: $(PYTHON)
 ## test -- all tests (creates .venv with numpy/scipy for the independent checks)
 test: $(PYTHON)
 	PRINTVOL_PYTHON=$(abspath $(PYTHON)) cargo test --release --workspace
+
+## test-slurm -- the sharded configs on a private single-node SLURM cluster (needs slurm-wlm, munge; part of make test)
+test-slurm: $(PYTHON)
+	CI=true PRINTVOL_PYTHON=$(abspath $(PYTHON)) cargo test --release --test configs sharded_configs -- --nocapture
 
 ## update-golden -- regenerate the golden files on purpose
 update-golden:

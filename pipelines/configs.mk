@@ -27,7 +27,29 @@ REPNET_SAMPLES_draft := $(if $(filter sphere5mm9,$(VOLUME)),32768,100000)
 REPNET_SAMPLES ?= $(REPNET_SAMPLES_$(QUALITY))
 REPNET_TIME_BUDGET ?=
 
-STAGE = $(BIN)/stage run --log $(@D)/stages.jsonl --name
+# A stage's record goes to its config's stages.jsonl, or, for a shard's target, to the shard's own
+# log beside it (the merge gathers them).
+STAGE = $(BIN)/stage run --log $(if $(findstring /shards/,$@),$(basename $@).stages.jsonl,$(@D)/stages.jsonl) --name
+
+# Shards (issue 13): SHARDS=n runs Configs A, B, B tuned and D as n shards of their surface voxels,
+# each a target of its own (out/<v>/config-<x>/shards/<i>-of-<n>.npy, so `make -j` runs them side by
+# side), and merges them (merge-shards) into what one run writes, byte for byte: seeds are per voxel.
+# The config's time is the sum of its shards' and the merge's (the work, not the wall time).
+# SCHEDULER=slurm submits the shards as a SLURM job array and the merge as a job that depends on it
+# (pipelines/slurm-array.sh; README "SLURM"). SHARDS does not change the output, so it is not a
+# setting, and C (which trains its networks once) is never sharded.
+SHARDS ?= 1
+SCHEDULER ?= local
+ifneq ($(shell echo '$(SHARDS)' | grep -xE '[1-9][0-9]{0,3}'),$(SHARDS))
+  $(error SHARDS=$(SHARDS): give a whole number of shards from 1 to 9999)
+endif
+ifneq ($(filter-out local slurm,$(SCHEDULER))$(words $(SCHEDULER)),1)
+  $(error SCHEDULER=$(SCHEDULER): give SCHEDULER=local (this machine, the default) or SCHEDULER=slurm)
+endif
+SHARDED_CONFIGS := a b b-tuned d
+shard-files = $(foreach i,$(shell seq 0 $$(( $(SHARDS) - 1 ))),$(OUT)/config-$(1)/shards/$(i)-of-$(SHARDS).npy)
+# What the SLURM jobs' make is given: the settings that decide the outputs, and the tools to use.
+SLURM_MAKE_VARS = VOLUME=$(VOLUME) QUALITY=$(QUALITY) SPP=$(SPP) SHARDS=$(SHARDS) RPNN_MODEL=$(RPNN_MODEL) RPNN_MODEL_GAUSS=$(RPNN_MODEL_GAUSS) RPNN_PRECISION=$(RPNN_PRECISION) BIN=$(BIN)
 
 ## config-a|b|c VOLUME=v [QUALITY=draft] [RPNN_MODEL=DIR] -- box / Gaussian / representation-network stencils -> RPNN
 ## a config reruns when its inputs or its settings change (out/v/config-x/settings.txt)
@@ -57,7 +79,7 @@ CONFIG_SETTINGS_c-tuned = quality=$(QUALITY) volume=$(VOLUME_FILE) rpnn_model=$(
 ALL_CONFIGS := a b b-tuned c c-tuned d
 $(foreach x,$(ALL_CONFIGS),$(eval $(call settings-stamp,$(OUT)/config-$(x)/settings.txt,$(CONFIG_SETTINGS_$(x)))))
 $(foreach x,$(ALL_CONFIGS),$(OUT)/config-$(x)/appearance.npy): $(OUT)/config-%/appearance.npy: $(OUT)/config-%/settings.txt
-$(foreach x,a b c,$(OUT)/config-$(x)/appearance.npy): $(wildcard $(RPNN_MODEL)/weights.safetensors)
+$(OUT)/config-c/appearance.npy: $(wildcard $(RPNN_MODEL)/weights.safetensors)
 $(OUT)/config-c/appearance.npy: $(REPNET_CONFIG)
 
 # Stencils piped into the appearance network, $(call stencils-to-appearance,SOURCE ARGS,MODEL): the
@@ -68,20 +90,49 @@ define stencils-to-appearance
 	$(STAGE) stencils-rpnn -- bash -o pipefail -c '$(BIN)/query-stencils $(1) --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --quiet -o - | $(BIN)/rpnn-predict --precision $(RPNN_PRECISION) --model $(2) --stencils - --quiet -o $@'
 endef
 
-$(OUT)/config-a/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy | build rpnn-model-present
-	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
-	$(call stencils-to-appearance,--source box,$(RPNN_MODEL))
-	$(call finish-config)
+# The work of the configs that can be sharded, as recipe lines: $(call config-work-x) for the
+# whole config, $(call config-work-x,--shard i/n) for one shard; their inputs and order-only needs.
+config-work-a = $(call stencils-to-appearance,--source box $(1),$(RPNN_MODEL))
+config-work-b = $(call stencils-to-appearance,--source gauss --pyramid $(OUT)/pyramid-gauss.npy $(1),$(RPNN_MODEL))
+config-work-b-tuned = $(call stencils-to-appearance,--source gauss --pyramid $(OUT)/pyramid-gauss.npy $(1),$(RPNN_MODEL_GAUSS))
+config-work-d = $(STAGE) mc-render -- $(BIN)/mc-render --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --faces $(OUT)/faces.npy --spp $(SPP) $(1) --quiet -o $@
+CONFIG_INPUTS_a = $(VOLUME_FILE) $(OUT)/positions.npy $(wildcard $(RPNN_MODEL)/weights.safetensors)
+CONFIG_INPUTS_b = $(CONFIG_INPUTS_a) $(OUT)/pyramid-gauss.npy
+CONFIG_INPUTS_b-tuned = $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyramid-gauss.npy $(RPNN_MODEL_GAUSS)/weights.safetensors
+CONFIG_INPUTS_d = $(VOLUME_FILE) $(OUT)/positions.npy
+CONFIG_NEEDS_a = build rpnn-model-present
+CONFIG_NEEDS_b = build rpnn-model-present
+CONFIG_NEEDS_b-tuned = build
+CONFIG_NEEDS_d = build
+MERGE_KIND_a = plain --positions $(OUT)/positions.npy
+MERGE_KIND_b = $(MERGE_KIND_a)
+MERGE_KIND_b-tuned = $(MERGE_KIND_a)
+MERGE_KIND_d = appearance
 
-# B and B tuned: Gaussian stencils through the appearance model $(1).
-define gauss-config
-	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
-	$(call stencils-to-appearance,--source gauss --pyramid $(OUT)/pyramid-gauss.npy,$(1))
-	$(call finish-config)
+# $(call config-rules,x): config x's appearance.npy, in one run, or in SHARDS shards merged, or with
+# SCHEDULER=slurm in SHARDS SLURM jobs and a merge job.
+define config-rules
+ifeq ($(SHARDS),1)
+$(OUT)/config-$(1)/appearance.npy: $(CONFIG_INPUTS_$(1)) | $(CONFIG_NEEDS_$(1))
+	@mkdir -p $$(@D) && rm -f $$(@D)/stages.jsonl
+	$$(call config-work-$(1))
+	$$(call finish-config)
+else
+$(call shard-files,$(1)): $(OUT)/config-$(1)/shards/%-of-$(SHARDS).npy: $(CONFIG_INPUTS_$(1)) $(OUT)/config-$(1)/settings.txt | $(CONFIG_NEEDS_$(1))
+	@mkdir -p $$(@D) && rm -f $$(basename $$@).stages.jsonl
+	$$(call config-work-$(1),--shard $$*/$(SHARDS))
+ifeq ($(SCHEDULER),slurm)
+$(OUT)/config-$(1)/appearance.npy: $(CONFIG_INPUTS_$(1)) | $(CONFIG_NEEDS_$(1))
+	bash pipelines/slurm-array.sh --tasks $(SHARDS) --target '$(OUT)/config-$(1)/shards/{i}-of-$(SHARDS).npy' --then $$@ --logs $(OUT)/config-$(1)/slurm -- $$(SLURM_MAKE_VARS)
+else
+$(OUT)/config-$(1)/appearance.npy: $(call shard-files,$(1))
+	@mkdir -p $$(@D) && cat $$(addsuffix .stages.jsonl,$$(basename $$(call shard-files,$(1)))) > $$(@D)/stages.jsonl
+	$$(STAGE) merge-shards -- $$(BIN)/merge-shards --kind $$(MERGE_KIND_$(1)) --quiet -o $$@ $$(call shard-files,$(1))
+	$$(call finish-config)
+endif
+endif
 endef
-
-$(OUT)/config-b/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyramid-gauss.npy | build rpnn-model-present
-	$(call gauss-config,$(RPNN_MODEL))
+$(foreach x,$(SHARDED_CONFIGS),$(eval $(call config-rules,$(x))))
 
 # Config C also measures thesis Table 5.9 (eval-* stages, not counted in its time): the representation
 # networks' stencils against the Gaussian pyramid's at every cell, representation.json (metrics).
@@ -106,19 +157,11 @@ config-b-tuned: $(OUT)/config-b-tuned/appearance.vdb $(OUT)/config-b-tuned/appea
 ## config-c-tuned VOLUME=v -- C's representation-network stencils through m34 fine-tuned on them (m34-repnet)
 config-c-tuned: $(OUT)/config-c-tuned/appearance.vdb $(OUT)/config-c-tuned/appearance.png
 
-$(OUT)/config-b-tuned/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyramid-gauss.npy $(RPNN_MODEL_GAUSS)/weights.safetensors | build
-	$(call gauss-config,$(RPNN_MODEL_GAUSS))
-
 $(OUT)/config-c-tuned/appearance.npy: $(OUT)/config-c/appearance.npy $(RPNN_MODEL_REPNET)/weights.safetensors | build
 	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
 	@test -f $(OUT)/config-c/repnet-stencils_stencils.npy || { echo "$(OUT)/config-c/repnet-stencils_stencils.npy is gone: rerun config-c (rm $(OUT)/config-c/appearance.npy)"; exit 1; }
 	$(BIN)/stage reuse --from $(OUT)/config-c/stages.jsonl --skip rpnn --skip 'eval*' --log $(@D)/stages.jsonl
 	$(STAGE) rpnn -- $(BIN)/rpnn-predict --precision $(RPNN_PRECISION) --model $(RPNN_MODEL_REPNET) --stencils $(OUT)/config-c/repnet-stencils --quiet -o $@
-	$(call finish-config)
-
-$(OUT)/config-d/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy | build
-	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
-	$(STAGE) mc-render -- $(BIN)/mc-render --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --faces $(OUT)/faces.npy --spp $(SPP) --quiet -o $@
 	$(call finish-config)
 
 # After a config's appearance: its positions, and log.json from the stages' times.

@@ -40,8 +40,17 @@ RPNN_FINETUNE_DATA := $(foreach s,$(wordlist 1,2,$(RPNN_TRAINING_SETS)),--data $
 
 .PHONY: rpnn-model rpnn-model-resume rpnn-curves rpnn-model-gauss rpnn-model-repnet training-repnets rpnn-heldout rpnn-training-set
 
-## rpnn-training-set -- the appearance model's training set: 8 parts of 40 volumes in out/training/ (make -j2 for two at once)
+## rpnn-training-set -- the appearance model's training set: 8 parts of 40 volumes in out/training/ (make -j2 for two at once; SCHEDULER=slurm: a job array)
+ifneq ($(SCHEDULER),slurm)
 rpnn-training-set: $(addsuffix /manifest.json,$(RPNN_TRAINING_SETS))
+endif
+
+# With SCHEDULER=slurm the parts are one SLURM job array (pipelines/slurm-array.sh), each task
+# making its part with these rules; the target waits for the array.
+ifeq ($(SCHEDULER),slurm)
+rpnn-training-set: | build
+	bash pipelines/slurm-array.sh --tasks $(RPNN_PARTS) --target '$(RPNN_TRAINING)/part-{i}/manifest.json' --index-format %02d --logs $(RPNN_TRAINING)/slurm -- RPNN_TRAINING=$(RPNN_TRAINING) RPNN_PARTS=$(RPNN_PARTS) RPNN_PART_VOLUMES=$(RPNN_PART_VOLUMES) RPNN_SAMPLES_PER_VOLUME=$(RPNN_SAMPLES_PER_VOLUME) RPNN_SPP=$(RPNN_SPP) BIN=$(BIN)
+endif
 
 $(RPNN_TRAINING)/part-%/manifest.json: | build
 	$(BIN)/make-training-set --count $(RPNN_PART_VOLUMES) --first $$(expr $* \* $(RPNN_PART_VOLUMES)) --samples-per-volume $(RPNN_SAMPLES_PER_VOLUME) --spp $(RPNN_SPP) --seed 1 --quiet -o $(@D)

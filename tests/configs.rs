@@ -72,9 +72,14 @@ struct Scratch {
 }
 
 impl Scratch {
-    fn new(root: &Path) -> Scratch {
+    /// `ci-tiny-<pid>`, or `ci-tiny-<pid>-<tag>` for a second scratch volume of the same process.
+    fn new(root: &Path, tag: Option<&str>) -> Scratch {
         remove_stale(root);
-        let scratch = Scratch { root: root.to_path_buf(), name: format!("{PREFIX}-{}", std::process::id()) };
+        let name = match tag {
+            None => format!("{PREFIX}-{}", std::process::id()),
+            Some(tag) => format!("{PREFIX}-{}-{tag}", std::process::id()),
+        };
+        let scratch = Scratch { root: root.to_path_buf(), name };
         scratch.remove();
         scratch
     }
@@ -117,7 +122,9 @@ fn remove_stale(root: &Path) {
             let file = entry.file_name().to_string_lossy().into_owned();
             let Some(rest) = file.strip_prefix(PREFIX) else { continue };
             let stem = rest.split(['_', '.']).next().unwrap_or("");
-            let alive = match stem.strip_prefix('-').map(str::parse::<u32>) {
+            // The pid is what follows the prefix up to the next '-' (a tag may follow).
+            let pid = stem.strip_prefix('-').map(|rest| rest.split('-').next().unwrap_or("").parse::<u32>());
+            let alive = match pid {
                 Some(Ok(pid)) => Path::new(&format!("/proc/{pid}")).exists(),
                 Some(Err(_)) => continue, // not one of ours
                 None if stem.is_empty() => false,
@@ -282,7 +289,7 @@ fn check_metrics(scratch: &Scratch, x: &str) -> Value {
 #[test]
 fn all_four_configs_at_draft_quality_and_their_settings() {
     let root = repo_root();
-    let scratch = Scratch::new(&root);
+    let scratch = Scratch::new(&root, None);
     let start = Instant::now();
     tiny_volume().save(&scratch.volume_file(), None).unwrap();
     let draft: Vec<&str> = ["-j2"].into_iter().chain(TARGETS).chain(["QUALITY=draft"]).collect();
@@ -457,4 +464,108 @@ fn help_lists_every_target() {
     for name in phony.iter().filter(|n| !["help", "FORCE", "rpnn-model-present"].contains(&n.as_str())) {
         assert!(listed.contains(name), "make help does not list `{name}`:\n{help}");
     }
+}
+
+/// A private SLURM cluster (tests/slurm/cluster.sh) for the length of a test; stopped on drop.
+struct Cluster {
+    dir: tempfile::TempDir,
+}
+
+impl Cluster {
+    /// Starts one, or returns None where SLURM is not installed (a failure under CI=true, whose
+    /// .ci/run installs it).
+    fn start() -> Option<Cluster> {
+        let installed = Command::new("sh").args(["-c", "command -v slurmctld && command -v munged"]).output();
+        if !installed.is_ok_and(|o| o.status.success()) {
+            assert!(
+                std::env::var("CI").as_deref() != Ok("true"),
+                "CI=true but SLURM is not installed: apt-get install slurm-wlm munge"
+            );
+            eprintln!("skipping the SLURM runs: slurmctld or munged not found (apt-get install slurm-wlm munge)");
+            return None;
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let script = repo_root().join("tests/slurm/cluster.sh");
+        let out = Command::new("bash").arg(&script).args(["start"]).arg(dir.path()).output().unwrap();
+        assert!(out.status.success(), "cluster.sh start failed:\n{}", String::from_utf8_lossy(&out.stderr));
+        Some(Cluster { dir })
+    }
+
+    fn conf(&self) -> PathBuf {
+        self.dir.path().join("slurm.conf")
+    }
+}
+
+impl Drop for Cluster {
+    fn drop(&mut self) {
+        let script = repo_root().join("tests/slurm/cluster.sh");
+        let _ = Command::new("bash").arg(&script).arg("stop").arg(self.dir.path()).output();
+    }
+}
+
+/// The files of config x that must not depend on how it was run: the appearance and its side files.
+fn outputs(scratch: &Scratch, x: &str) -> Vec<(String, Vec<u8>)> {
+    let names: &[&str] = match x {
+        "d" => &["appearance.npy", "appearance.stderr.npy", "appearance.samples.npy", "positions.npy"],
+        _ => &["appearance.npy", "positions.npy"],
+    };
+    names
+        .iter()
+        .map(|n| {
+            let path = scratch.config(x).join(n);
+            (n.to_string(), std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display())))
+        })
+        .collect()
+}
+
+/// Configs A and D (a network and Monte Carlo) in 3 shards with make -j2, and then as a SLURM job
+/// array and a merge job on a private single-node cluster: byte for byte the unsharded runs.
+#[test]
+fn sharded_configs_locally_and_on_slurm_equal_the_unsharded_runs() {
+    let root = repo_root();
+    let scratch = Scratch::new(&root, Some("shards"));
+    tiny_volume().save(&scratch.volume_file(), None).unwrap();
+    let targets = ["config-a", "config-d", "QUALITY=draft"];
+    make_ok(&scratch, &[&["-j2"], &targets[..]].concat());
+    let whole: Vec<_> = ["a", "d"].iter().map(|x| outputs(&scratch, x)).collect();
+    let same = |how: &str| {
+        for (x, want) in ["a", "d"].iter().zip(&whole) {
+            for ((name, got), (_, want)) in outputs(&scratch, x).iter().zip(want) {
+                assert!(got == want, "config-{x} {how}: {name} differs from the unsharded run's");
+            }
+        }
+    };
+    let clear = || {
+        for x in ["a", "d"] {
+            std::fs::remove_dir_all(scratch.config(x)).unwrap();
+        }
+    };
+
+    clear();
+    let run = make_ok(&scratch, &[&["-j2", "SHARDS=3"], &targets[..]].concat());
+    assert_eq!(runs_of(&run, "merge-shards"), 2, "one merge per config:\n{}", run.output);
+    same("in 3 shards");
+    let log: Value = serde_json::from_slice(&std::fs::read(scratch.config("d").join("log.json")).unwrap()).unwrap();
+    let names: Vec<&str> = log["stages"].as_array().unwrap().iter().map(|s| s["stage"].as_str().unwrap()).collect();
+    assert_eq!(names, ["mc-render", "mc-render", "mc-render", "merge-shards"], "config-d's stages in 3 shards");
+    assert_eq!(make_q(&scratch, &[&["SHARDS=3"], &targets[..]].concat()), 0, "a sharded run is up to date after it");
+
+    let Some(cluster) = Cluster::start() else { return };
+    clear();
+    let start = Instant::now();
+    let conf = format!("SLURM_CONF={}", cluster.conf().display());
+    // make passes SLURM_CONF on to its recipes' environment as a command-line variable.
+    let run = make_ok(&scratch, &[&["SHARDS=3", "SCHEDULER=slurm", conf.as_str()], &targets[..]].concat());
+    println!("SLURM: configs A and D in 3 shards each: {:.1} s", start.elapsed().as_secs_f64());
+    assert!(run.output.contains("submitted job array"), "no job array was submitted:\n{}", run.output);
+    same("on SLURM in 3 shards");
+    let logs: Vec<_> = std::fs::read_dir(scratch.config("d").join("slurm")).unwrap().flatten().collect();
+    assert!(logs.len() >= 4, "config-d: expected 3 task logs and a merge log, found {}", logs.len());
+
+    // A shard that fails fails the config and names the task; nothing new is merged.
+    clear();
+    let run = make(&scratch, &["SHARDS=2", "SCHEDULER=slurm", conf.as_str(), "config-d", "QUALITY=draft", "SPP=0"]);
+    assert_ne!(run.code, 0, "a failing shard on SLURM did not fail make:\n{}", run.output);
+    assert!(run.output.contains("failed") && run.output.contains("task 0"), "{}", run.output);
+    assert!(!scratch.config("d").join("appearance.npy").exists(), "a failed SLURM run left an appearance");
 }
