@@ -1,11 +1,11 @@
 //! to-vdb and the vdb module: every written grid read back by OpenVDB itself (pyopenvdb, OpenVDB
 //! 10.0.1: names, class, type, voxel size, background, active voxel count, every value), float
-//! grids also through vdb-rs, a byte-exact golden file, label grids (ours and OpenVDB's) loaded as
+//! grids also through our reader (`printvol::vdb::reader`), a byte-exact golden file, label grids (ours and OpenVDB's) loaded as
 //! volumes, and bad input.
 //!
 //! The pyopenvdb checks run when `/usr/bin/python3 -c "import pyopenvdb"` works (Debian's
 //! python3-openvdb); with CI=true a missing pyopenvdb fails the tests instead of skipping them.
-//! Vec3 grids are checked by pyopenvdb only: vdb-rs 0.6 reads them back empty.
+//! Vec3 grids are checked by pyopenvdb only: our reader reads float and int32 grids.
 
 mod common;
 
@@ -72,8 +72,8 @@ impl Expected {
         })
     }
 
-    /// Compares with the grid as vdb-rs reads it.
-    fn assert_vdb_rs(&self, path: &Path, voxel: [f64; 3]) {
+    /// Compares with the grid as our reader reads it.
+    fn assert_our_reader(&self, path: &Path, voxel: [f64; 3]) {
         assert!(self.float);
         let grid = vdb::read_scalar_grid(path, Some(&self.name)).unwrap();
         assert_eq!(grid.grid_type, "Tree_float_5_4_3");
@@ -83,8 +83,8 @@ impl Expected {
         let mut want: Vec<([i32; 3], f64)> = self.ijk.iter().zip(&self.values).map(|(p, &v)| (*p, v as f64)).collect();
         got.sort_by_key(|v| v.0);
         want.sort_by_key(|v| v.0);
-        assert_eq!(got.len(), want.len(), "{}: active voxels through vdb-rs", self.name);
-        assert!(got == want, "{}: vdb-rs reads other voxels or values", self.name);
+        assert_eq!(got.len(), want.len(), "{}: active voxels through our reader", self.name);
+        assert!(got == want, "{}: our reader reads other voxels or values", self.name);
     }
 }
 
@@ -185,7 +185,7 @@ fn prediction_grid_of_a_sphere_surface_read_by_openvdb() {
             log["bytes"]
         );
         sizes.push(std::fs::metadata(&out).unwrap().len());
-        // vdb-rs sees the grid, its type and statistics (it cannot read Vec3 values back).
+        // Our reader lists the grid and its type (it does not read Vec3 values).
         assert_eq!(vdb::list_grids(&out).unwrap(), vec![("prediction".to_string(), "Tree_vec3s_5_4_3".to_string())]);
         files.push(file_spec(&out, compression, vec![expected.spec(dir.path(), PRINTER_VOXEL_MM_XYZ)]));
     }
@@ -197,7 +197,7 @@ fn prediction_grid_of_a_sphere_surface_read_by_openvdb() {
 }
 
 #[test]
-fn per_channel_and_scalar_grids_read_by_openvdb_and_vdb_rs() {
+fn per_channel_and_scalar_grids_read_by_openvdb_and_our_reader() {
     let dir = tempfile::tempdir().unwrap();
     // A volume to take the voxel size from (--like), anisotropic and not the printer's.
     let volume = Volume::filled([40, 30, 50], AIR, [0.05, 0.08, 0.02]);
@@ -266,9 +266,9 @@ fn per_channel_and_scalar_grids_read_by_openvdb_and_vdb_rs() {
     let difference =
         Expected { name: "difference".into(), float: true, background: vec![0.25], ijk: ijk.clone(), values: scalar };
     for e in &per_channel {
-        e.assert_vdb_rs(&channels, voxel);
+        e.assert_our_reader(&channels, voxel);
     }
-    difference.assert_vdb_rs(&single, voxel);
+    difference.assert_our_reader(&single, voxel);
     if pyopenvdb() {
         let files = vec![
             file_spec(&channels, "none", per_channel.iter().map(|e| e.spec(dir.path(), voxel)).collect()),
@@ -368,7 +368,7 @@ fn dense_arrays_and_pyramid_levels() {
 
     let field_grid = nonzero("field", shape, |i| vec![field[i]], true);
     assert!(field_grid.ijk.len() > n / 2 && field_grid.ijk.len() < n);
-    field_grid.assert_vdb_rs(&outs[0], voxel);
+    field_grid.assert_our_reader(&outs[0], voxel);
     let colour_grid = nonzero("colours", shape, |i| colours[3 * i..3 * i + 3].to_vec(), false);
     let mut levels = Vec::new();
     for c in 0..3 {
@@ -376,7 +376,7 @@ fn dense_arrays_and_pyramid_levels() {
             for (s, what) in ["sigma_s", "sigma_a"].iter().enumerate() {
                 let at = |i: usize| vec![pyramid[((c * 9 + l) * pn + i) * 2 + s]];
                 let e = nonzero(&format!("pyr_c{c}_l{l}_{what}"), pshape, at, true);
-                e.assert_vdb_rs(&outs[2], voxel);
+                e.assert_our_reader(&outs[2], voxel);
                 levels.push(e);
             }
         }
@@ -591,7 +591,7 @@ fn label_grids_written_by_openvdb_load_as_volumes() {
             assert!((volume.bbox_min_xyz[a] - (t + lo[a] as f64 * vs)).abs() < 1e-9);
         }
     }
-    // OpenVDB's own maps (which vdb-rs 0.6 alone cannot read) and an active tile (expanded).
+    // OpenVDB's own maps, Blosc (LZ4) with active-mask compression, and an active tile (expanded).
     assert_eq!(maps, ["ScaleMap", "UniformScaleTranslateMap"]);
     assert_eq!(fixtures[1]["tiles"], 1);
 }

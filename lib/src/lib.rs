@@ -12,7 +12,7 @@
 //! - [`surface`]: the visible outer voxels, their exposed faces and normals;
 //! - [`transport`]: Monte Carlo volumetric path tracing of the raw volume (Config D, the ground truth);
 //! - [`rng`]: the seeded, keyed random streams shared by the generators and the renderer;
-//! - [`vdb`]: OpenVDB files: our writer of `FloatGrid`s and `Vec3SGrid`s, label grids read through vdb-rs;
+//! - [`vdb`]: OpenVDB files: our writer of `FloatGrid`s and `Vec3SGrid`s, label grids read by our own tree reader;
 //! - [`metrics`]: RMSE, nRMSE, PSNR, MAPE, ΔE2000 and FLIP between two results, with breakdowns;
 //! - [`nn`]: the small neural-network engine (dense layers, ReLU, their backward passes) over `gemm`;
 //! - [`repnet`]: the representation network (encoding, MLP, training, save/load, query);

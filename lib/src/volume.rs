@@ -124,7 +124,7 @@ impl Volume {
     }
 
     /// Loads a volume by its extension: `*.gz` (discrete volume), `*.npy` with its sidecar, or `*.vdb`
-    /// (a label or float grid, read through vdb-rs).
+    /// (a label or float grid, read by [`crate::vdb::reader`]).
     ///
     /// Every voxel edge must lie in [`MIN_VOXEL_MM`]..=[`MAX_VOXEL_MM`] and the bounding box must be
     /// finite; anything else is an error naming the file (the sidecar for `.npy`).

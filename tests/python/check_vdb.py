@@ -111,7 +111,7 @@ def fixtures(out):
     rng = np.random.default_rng(7)
     cases = []
 
-    # An anisotropic ScaleMap (what vdb-rs 0.6 panics on) over a float label grid.
+    # An anisotropic ScaleMap (the common case for printer voxels) over a float label grid.
     g = vdb.FloatGrid(5.0)
     g.name = "labels"
     vs = [25.4 / 600, 25.4 / 300, 0.027]

@@ -1,6 +1,6 @@
 //! OpenVDB files: a writer of our own for `FloatGrid`s and `Vec3SGrid`s that OpenVDB 10 reads,
-//! and a reader (through vdb-rs) that brings a float or int32 label grid into a dense
-//! [`LabelGrid`], from which `Volume` builds itself.
+//! and a tree reader of our own ([`reader`]: float and int32 grids, files of OpenVDB or ours) that
+//! brings a label grid into a dense [`LabelGrid`], from which `Volume` builds itself.
 //!
 //! Conventions (docs/pipeline.md §1): OpenVDB index coordinates are (x, y, z) = (array x, y, z) of a
 //! C-order (z, y, x) array, and world = index · voxel size (+ translation, zero unless set), in mm.
@@ -9,9 +9,10 @@
 //!
 //! The writer produces the standard tree (root → 32³ internal → 16³ internal → 8³ leaf, "5-4-3"),
 //! active voxels only in leaves (no tiles), file format 224 as written by OpenVDB 10.0, and a
-//! `ScaleTranslateMap` transform (the map vdb-rs 0.6 and every OpenVDB read). Compression is zlib
+//! `ScaleTranslateMap` transform (which every OpenVDB reads). Compression is zlib
 //! ("zip", the default) or none; OpenVDB's own default, Blosc, is not written.
 
+mod codec;
 pub mod layout;
 pub mod reader;
 pub mod writer;
