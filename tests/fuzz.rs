@@ -592,11 +592,9 @@ enum Verdict {
     BadExit,
     Leftover,
     NanOutput,
-    /// vdb-rs aborting on a huge allocation inside its reader (known, see `known_vdb_abort`).
-    VdbAbort,
 }
 
-const VERDICTS: [Verdict; 9] = [
+const VERDICTS: [Verdict; 8] = [
     Verdict::Exit0,
     Verdict::Exit1,
     Verdict::Panic,
@@ -605,7 +603,6 @@ const VERDICTS: [Verdict; 9] = [
     Verdict::BadExit,
     Verdict::Leftover,
     Verdict::NanOutput,
-    Verdict::VdbAbort,
 ];
 
 struct Outcome {
@@ -716,11 +713,7 @@ fn run_case(seeds: &Path, work: &Path, seed: u64, case: usize) -> Outcome {
     } else if stderr.contains("panicked") {
         (Verdict::Panic, String::new())
     } else if let Some(sig) = status.signal() {
-        if target.mutate.ends_with(".vdb") && stderr.contains("memory allocation of") {
-            (Verdict::VdbAbort, format!("signal {sig}"))
-        } else {
-            (Verdict::Signal, format!("signal {sig}"))
-        }
+        (Verdict::Signal, format!("signal {sig}"))
     } else if status.code() == Some(2)
         && target.mutate.is_empty()
         && stderr.contains("For more information, try '--help'")
@@ -746,8 +739,7 @@ fn run_case(seeds: &Path, work: &Path, seed: u64, case: usize) -> Outcome {
             None => (Verdict::Exit0, String::new()),
         }
     };
-    let bad = !matches!(verdict, Verdict::Exit0 | Verdict::Exit1)
-        && (verdict != Verdict::VdbAbort || !known_vdb_abort_tolerated());
+    let bad = !matches!(verdict, Verdict::Exit0 | Verdict::Exit1);
     if bad && let Ok(keep) = std::env::var("PRINTVOL_FUZZ_KEEP") {
         let to = Path::new(&keep).join(format!("case-{case}-{}", target.tool));
         std::fs::create_dir_all(&to).unwrap();
@@ -756,16 +748,6 @@ fn run_case(seeds: &Path, work: &Path, seed: u64, case: usize) -> Outcome {
     std::fs::remove_dir_all(&dir).ok();
     let report = if bad { format!("{verdict:?}: {repro} {detail}\n    {tail}") } else { String::new() };
     Outcome { tool: target.tool, verdict, report }
-}
-
-/// vdb-rs (the `.vdb` reader under `printvol::vdb::reader`) allocates what a mutated count says
-/// inside `read_compressed` and aborts when the allocation fails; the allocation cannot be checked
-/// from outside the crate (the fix is our own reader, issue 12 item 2). The CI set tolerates that one
-/// class (counted as `vdb-abort`) so that it does not flake; a campaign (`PRINTVOL_FUZZ_CASES` set)
-/// or `PRINTVOL_FUZZ_STRICT=1` counts it as a failure.
-fn known_vdb_abort_tolerated() -> bool {
-    std::env::var_os("PRINTVOL_FUZZ_CASES").is_none()
-        && std::env::var("PRINTVOL_FUZZ_STRICT").map_or(true, |v| v != "1")
 }
 
 fn env_num(name: &str) -> Option<u64> {
@@ -805,12 +787,12 @@ fn mutated_inputs_never_crash_hang_or_leave_files() {
         }
     });
     let outcomes = outcomes.into_inner().unwrap();
-    let mut counts: BTreeMap<&str, [usize; 9]> = BTreeMap::new();
+    let mut counts: BTreeMap<&str, [usize; 8]> = BTreeMap::new();
     for o in &outcomes {
         counts.entry(o.tool).or_default()[VERDICTS.iter().position(|v| *v == o.verdict).unwrap()] += 1;
     }
     let mut table = format!(
-        "fuzz: seed {seed}, {} runs in {:.1} s (seeds {:.1} s), {threads} threads\n{:<16} {:>5} {:>6} {:>6} {:>6} {:>7} {:>8} {:>8} {:>9} {:>5} {:>9}\n",
+        "fuzz: seed {seed}, {} runs in {:.1} s (seeds {:.1} s), {threads} threads\n{:<16} {:>5} {:>6} {:>6} {:>6} {:>7} {:>8} {:>8} {:>9} {:>5}\n",
         outcomes.len(),
         start.elapsed().as_secs_f64(),
         seeding.as_secs_f64(),
@@ -823,11 +805,10 @@ fn mutated_inputs_never_crash_hang_or_leave_files() {
         "timeout",
         "bad-exit",
         "leftover",
-        "NaN",
-        "vdb-abort"
+        "NaN"
     );
-    let mut total = [0usize; 9];
-    for (tool, c) in counts.iter().map(|(t, c)| (t.to_string(), *c)).chain(std::iter::once(("total".into(), [0; 9]))) {
+    let mut total = [0usize; 8];
+    for (tool, c) in counts.iter().map(|(t, c)| (t.to_string(), *c)).chain(std::iter::once(("total".into(), [0; 8]))) {
         let c = if tool == "total" { total } else { c };
         for (t, v) in total.iter_mut().zip(c) {
             if tool != "total" {
@@ -835,7 +816,7 @@ fn mutated_inputs_never_crash_hang_or_leave_files() {
             }
         }
         table += &format!(
-            "{tool:<16} {:>5} {:>6} {:>6} {:>6} {:>7} {:>8} {:>8} {:>9} {:>5} {:>9}\n",
+            "{tool:<16} {:>5} {:>6} {:>6} {:>6} {:>7} {:>8} {:>8} {:>9} {:>5}\n",
             c.iter().sum::<usize>(),
             c[0],
             c[1],
@@ -844,8 +825,7 @@ fn mutated_inputs_never_crash_hang_or_leave_files() {
             c[4],
             c[5],
             c[6],
-            c[7],
-            c[8]
+            c[7]
         );
     }
     println!("{table}");
