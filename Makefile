@@ -13,9 +13,12 @@ OUT     := out/$(VOLUME)
 PYTHON  := .venv/bin/python
 
 GENERATED_VOLUMES := edge checker stripes colorchecker sphere5mm9
+comma := ,
+empty :=
+space := $(empty) $(empty)
 
 .DEFAULT_GOAL := help
-.PHONY: help build run volumes pyramid surface config-a config-b config-c config-d rpnn-model rpnn-model-present test test-slurm bench update-golden venv clean
+.PHONY: help build run volumes pyramid surface config-a config-b config-c config-d rpnn-model rpnn-model-present test test-slurm bench bench-tile update-golden venv clean
 
 # `make help` prints the `## usage -- what it does` comments written above the targets, in the order
 # of the Makefile and then pipelines/*.mk; a `## ` line without ` -- ` continues the one before.
@@ -80,6 +83,19 @@ bench: build volumes $(PYTHON)
 	@bash -c "TIMEFORMAT='query-stencils --source box, all surface voxels of sphere5mm9: %R s wall'; time $(BIN)/query-stencils --source box --volume data/volumes/sphere5mm9.npy --positions out/sphere5mm9/positions.npy --quiet -o out/bench/sphere5mm9-box 2>/dev/null"
 	@bash -c "TIMEFORMAT='query-stencils --source gauss, all surface voxels of sphere5mm9: %R s wall'; time $(BIN)/query-stencils --source gauss --volume data/volumes/sphere5mm9.npy --positions out/sphere5mm9/positions.npy --pyramid out/sphere5mm9/pyramid-gauss.npy --quiet -o out/bench/sphere5mm9-gauss 2>/dev/null"
 	@rm -f out/bench/sphere5mm9-*
+
+# The scale benchmark (issue 13 item 5): the 25 x 25 x 5 mm tile (590 x 295 x 185 voxels inside its
+# border, 33.5 M with it, 0.67 M surface voxels) through the surface voxels and Configs A, B and D at
+# QUALITY=draft (D at 16 spp), against sphere5mm9 at the same settings; bench-scale prints each
+# stage's time, peak memory per voxel and per surface voxel, and the disk its intermediates take.
+TILE ?= 25x25x5
+BENCH_CONFIGS ?= a b d
+## bench-tile [TILE=25x25x5] [BENCH_CONFIGS="a b d"] -- the scale benchmark: every stage on a print-sized tile against sphere5mm9
+bench-tile: build
+	test -f data/volumes/tile$(TILE).npy || $(BIN)/make-volumes --tile $(TILE) --out-dir data/volumes --quiet
+	$(MAKE) --no-print-directory $(addprefix config-,$(BENCH_CONFIGS)) VOLUME=sphere5mm9 QUALITY=draft BIN=$(BIN)
+	$(MAKE) --no-print-directory $(addprefix config-,$(BENCH_CONFIGS)) VOLUME=tile$(TILE) QUALITY=draft BIN=$(BIN)
+	$(BIN)/bench-scale --volume data/volumes/tile$(TILE).npy --reference data/volumes/sphere5mm9.npy --configs $(subst $(space),$(comma),$(strip $(BENCH_CONFIGS))) --json out/tile$(TILE)/scale.json
 
 ## clean -- remove out/
 clean:

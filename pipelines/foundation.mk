@@ -1,4 +1,6 @@
-# Foundation stages: generated volumes, blur pyramids, surface voxels.
+# Foundation stages: generated volumes, blur pyramids, surface voxels. The pyramids and the surface
+# voxels append their time and peak memory to out/<v>/stages.jsonl (the stage tool), as the configs'
+# stages do to their own.
 
 # A volume is data/volumes/<v>.npy (+ .json sidecar) or data/volumes/<v>_discrete_volume.gz.
 VOLUME_FILE := $(firstword $(wildcard data/volumes/$(VOLUME).npy data/volumes/$(VOLUME)_discrete_volume.gz))
@@ -20,7 +22,7 @@ pyramid: $(OUT)/pyramid-$(KERNEL).npy
 $(OUT)/pyramid-%.npy: $(VOLUME_FILE) | build
 	@test -n "$(VOLUME_FILE)" || { echo "no volume '$(VOLUME)' in data/volumes/"; exit 1; }
 	@mkdir -p $(OUT)
-	$(BIN)/blur-pyramid --volume $(VOLUME_FILE) --kernel $* --quiet -o $@
+	$(BIN)/stage run --log $(OUT)/stages.jsonl --name pyramid-$* -- $(BIN)/blur-pyramid --volume $(VOLUME_FILE) --kernel $* --quiet -o $@
 
 ## surface VOLUME=v -- out/v/{positions,faces,normals}.npy
 surface: $(OUT)/positions.npy
@@ -28,7 +30,7 @@ surface: $(OUT)/positions.npy
 $(OUT)/positions.npy: $(VOLUME_FILE) | build
 	@test -n "$(VOLUME_FILE)" || { echo "no volume '$(VOLUME)' in data/volumes/"; exit 1; }
 	@mkdir -p $(OUT)
-	$(BIN)/surface-voxels --volume $(VOLUME_FILE) --quiet -o $(OUT)
+	$(BIN)/stage run --log $(OUT)/stages.jsonl --name surface -- $(BIN)/surface-voxels --volume $(VOLUME_FILE) --quiet -o $(OUT)
 
 # Settings stamps: $(call settings-stamp,FILE,TEXT) makes a rule for FILE, a file holding the one line
 # TEXT (a stage's effective settings). FILE is out of date only when its text differs from TEXT: then

@@ -18,6 +18,10 @@ struct Args {
     /// Write only this volume (repeatable); all five when absent.
     #[arg(long, value_name = "NAME", value_parser = clap::builder::PossibleValuesParser::new(NAMES))]
     only: Vec<String>,
+    /// Instead of the five: the benchmark block of X × Y × Z mm (e.g. 25x25x5), written as
+    /// tile<X>x<Y>x<Z> (white, the colour checker's pattern in its top 0.5 mm).
+    #[arg(long, value_name = "XxYxZ", conflicts_with = "only")]
+    tile: Option<String>,
     /// Folder to write into (created if missing).
     #[arg(long, default_value = "data/volumes")]
     out_dir: PathBuf,
@@ -29,13 +33,19 @@ fn main() -> std::process::ExitCode {
     let args = Args::parse();
     run_tool(|| {
         let log = Log::new("make-volumes", args.quiet.quiet);
-        let names: Vec<&str> =
-            if args.only.is_empty() { NAMES.to_vec() } else { args.only.iter().map(String::as_str).collect() };
+        let generators: Vec<(String, Generator)> = match &args.tile {
+            Some(spec) => vec![tile_generator(spec)?],
+            None if args.only.is_empty() => {
+                NAMES.iter().map(|n| Ok((n.to_string(), Generator::by_name(n)?))).collect::<printvol::Result<_>>()?
+            }
+            None => {
+                args.only.iter().map(|n| Ok((n.clone(), Generator::by_name(n)?))).collect::<printvol::Result<_>>()?
+            }
+        };
         std::fs::create_dir_all(&args.out_dir).map_err(|e| Error::io(&args.out_dir, e))?;
-        let bar = log.progress(names.len() as u64, "volumes");
-        for name in names {
+        let bar = log.progress(generators.len() as u64, "volumes");
+        for (name, generator) in generators {
             let start = Instant::now();
-            let generator = Generator::by_name(name)?;
             let volume = generator.build()?;
             volume.save(&args.out_dir.join(format!("{name}.npy")), Some(generator.to_json()))?;
             volume.save(&args.out_dir.join(format!("{name}_discrete_volume.gz")), None)?;
@@ -53,4 +63,19 @@ fn main() -> std::process::ExitCode {
         log.event("done", json!({ "out_dir": args.out_dir }));
         Ok(())
     })
+}
+
+/// `--tile XxYxZ`: the tile's name (`tile25x25x5`) and generator.
+fn tile_generator(spec: &str) -> printvol::Result<(String, Generator)> {
+    let bad = || Error::setting("tile", format!("{spec:?}: expected X x Y x Z in mm, e.g. 25x25x5"));
+    let parts: Vec<f64> =
+        spec.split('x').map(|p| p.trim().parse::<f64>().map_err(|_| bad())).collect::<printvol::Result<_>>()?;
+    let [x, y, z] = parts[..] else { return Err(bad()) };
+    let options = printvol::generate::TileOptions { size_mm: [x, y, z], ..Default::default() };
+    let generator = Generator::Tile(options);
+    let name = format!("tile{}", spec.trim().replace(' ', ""));
+    if !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '.' || c == 'x') {
+        return Err(bad());
+    }
+    Ok((name, generator))
 }

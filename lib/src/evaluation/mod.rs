@@ -10,10 +10,12 @@
 //! - [`comparison`]: the numbers, through [`crate::metrics`], as JSON and markdown;
 //! - [`speed`]: the equal-error cost of Monte Carlo;
 //! - [`thesis`]: the thesis's values for the five test volumes;
-//! - [`summary`]: the combined report over volumes.
+//! - [`summary`]: the combined report over volumes;
+//! - [`scale`]: each stage's time and memory per voxel and per surface voxel (`bench-scale`).
 
 pub mod comparison;
 pub mod runs;
+pub mod scale;
 pub mod speed;
 pub mod stage_log;
 pub mod summary;

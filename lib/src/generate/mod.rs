@@ -13,7 +13,7 @@ mod sphere;
 pub mod training;
 pub mod training_set;
 
-pub use slabs::{CheckerOptions, SlabOptions};
+pub use slabs::{CheckerOptions, SlabOptions, TileOptions};
 pub use sphere::SphereOptions;
 
 use crate::materials::Materials;
@@ -39,6 +39,8 @@ pub enum Generator {
     ColorChecker(CheckerOptions),
     /// A sphere with a white core and a halftoned colour shell.
     Sphere5mm9(SphereOptions),
+    /// The large benchmark block (`make-volumes --tile`), not one of the five test volumes.
+    Tile(TileOptions),
 }
 
 impl Generator {
@@ -67,6 +69,7 @@ impl Generator {
             Generator::Stripes(_) => "stripes",
             Generator::ColorChecker(_) => "colorchecker",
             Generator::Sphere5mm9(_) => "sphere5mm9",
+            Generator::Tile(_) => "tile",
         }
     }
 
@@ -78,6 +81,7 @@ impl Generator {
             Generator::Stripes(_) => slabs::STRIPES_SHAPE,
             Generator::ColorChecker(_) => slabs::COLORCHECKER_SHAPE,
             Generator::Sphere5mm9(_) => sphere::SPHERE_SHAPE,
+            Generator::Tile(o) => slabs::tile_shape(o).unwrap_or([0; 3]),
         }
     }
 
@@ -89,6 +93,7 @@ impl Generator {
             Generator::Stripes(_) => "equal stripes of cyan, magenta, yellow, black, white along x (Fig. 5.8)",
             Generator::ColorChecker(_) => "checkerboard of all five materials, 1 mm cells (Fig. 5.9)",
             Generator::Sphere5mm9(_) => "5 mm sphere, white core, halftoned C/M/Y/K/W shell of 0.15 mm (Fig. 5.15)",
+            Generator::Tile(_) => "white block with the colour checker's pattern in its top layer (benchmark)",
         }
     }
 
@@ -100,6 +105,7 @@ impl Generator {
             Generator::Stripes(o) => slabs::stripes(o),
             Generator::ColorChecker(o) => slabs::colorchecker(o),
             Generator::Sphere5mm9(o) => sphere::sphere5mm9(o),
+            Generator::Tile(o) => slabs::tile(o),
         }
     }
 
@@ -119,7 +125,9 @@ pub fn catalogue() -> String {
         let mm = format!("{:.2} × {:.2} × {:.2} mm", z as f64 * vz, y as f64 * vy, x as f64 * vx);
         text += &format!("  {:<13}{z} × {y} × {x} ({mm}): {}\n", g.name(), g.description());
     }
-    text + "Each has an air border of 2 voxels; options and defaults are in data/volumes/README.md."
+    text + "Each has an air border of 2 voxels; options and defaults are in data/volumes/README.md.\n\
+            --tile XxYxZ (mm) writes the benchmark block tile<X>x<Y>x<Z>: white, with the colour checker's\n\
+            pattern in its top 0.5 mm (make bench-tile uses 25x25x5: 590 x 295 x 185 voxels inside the border)."
 }
 
 /// How many voxels of each label the volume holds, keyed by material name (labels that occur only).

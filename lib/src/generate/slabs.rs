@@ -44,6 +44,74 @@ impl Default for CheckerOptions {
     }
 }
 
+/// Options of `tile`, the large benchmark volume (issue 13 item 5): a white block of `size_mm`
+/// (x, y, z) whose top `top_mm` carry the colour checker's pattern of `cell_mm` cells.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TileOptions {
+    /// Air voxels on every side.
+    pub border: usize,
+    /// The block's extent (x, y, z) in mm, air border not included.
+    pub size_mm: [f64; 3],
+    /// Side of a square cell of the top pattern in mm.
+    pub cell_mm: f64,
+    /// Depth of the coloured top layer in mm (at least one voxel layer).
+    pub top_mm: f64,
+}
+
+impl Default for TileOptions {
+    fn default() -> Self {
+        TileOptions { border: 2, size_mm: [25.0, 25.0, 5.0], cell_mm: 1.0, top_mm: 0.5 }
+    }
+}
+
+/// Voxels per axis (x, y, z) for an extent in mm: the voxels whose centres lie inside, at least one.
+fn voxels_for(size_mm: [f64; 3]) -> [usize; 3] {
+    std::array::from_fn(|a| ((size_mm[a] / PRINTER_VOXEL_MM_XYZ[a]).floor() as usize).max(1))
+}
+
+/// The shape (z, y, x) of a tile, air border included; refused beyond 2^31 voxels.
+pub fn tile_shape(o: &TileOptions) -> Result<[usize; 3]> {
+    for (a, mm) in o.size_mm.iter().enumerate() {
+        check_length(["tile size x", "tile size y", "tile size z"][a], *mm)?;
+    }
+    check_length("tile cell_mm", o.cell_mm)?;
+    check_length("tile top_mm", o.top_mm)?;
+    if o.size_mm.iter().any(|&mm| mm > 1000.0) {
+        return Err(crate::Error::invalid(format!("tile of {:?} mm: at most 1000 mm per side", o.size_mm)));
+    }
+    let [x, y, z] = voxels_for(o.size_mm);
+    let shape = [z + 2 * o.border, y + 2 * o.border, x + 2 * o.border];
+    let total = shape.iter().map(|&n| n as u128).product::<u128>();
+    if total > 1 << 31 {
+        return Err(crate::Error::invalid(format!("tile of {shape:?} (z, y, x) voxels: at most 2^31 voxels")));
+    }
+    Ok(shape)
+}
+
+/// A white block with the colour checker's five materials in the top `top_mm` (the (i + 2j) mod 5
+/// pattern of [`colorchecker`]), inside an air border: the scale of a print people make.
+pub fn tile(o: &TileOptions) -> Result<Volume> {
+    let shape = tile_shape(o)?;
+    let cell = Cells { cell_mm: o.cell_mm };
+    let [nz, ny, nx] = shape;
+    let b = o.border;
+    let inner_z = nz - 2 * b;
+    let top = ((o.top_mm / PRINTER_VOXEL_MM_XYZ[2]).round() as usize).clamp(1, inner_z);
+    crate::limits::check_bytes("the tile's labels", (nz * ny * nx) as u128)?;
+    let mut labels = vec![AIR; nz * ny * nx];
+    for z in b..nz - b {
+        let coloured = z >= nz - b - top;
+        for y in b..ny - b {
+            let row = &mut labels[(z * ny + y) * nx..(z * ny + y + 1) * nx];
+            for x in b..nx - b {
+                row[x] = if coloured { PRINTING[(cell.x(x - b) + 2 * cell.y(y - b)) % PRINTING.len()] } else { WHITE };
+            }
+        }
+    }
+    Ok(Volume::new(shape, labels, PRINTER_VOXEL_MM_XYZ))
+}
+
 /// Black for the lower half of x, white for the upper (equal halves when the inner width is even).
 pub fn edge(o: &SlabOptions) -> Result<Volume> {
     let [_, _, nx] = inner_shape(EDGE_SHAPE, o.border)?;
@@ -174,5 +242,42 @@ mod tests {
     fn bad_cell_size_is_rejected() {
         let err = checker(&CheckerOptions { cell_mm: 0.0, ..Default::default() }).unwrap_err();
         assert!(err.to_string().contains("cell_mm"), "{err}");
+    }
+}
+
+#[cfg(test)]
+mod tile_tests {
+    use super::*;
+
+    #[test]
+    fn the_default_tile_is_25_by_25_by_5_mm_with_a_coloured_top() {
+        let o = TileOptions::default();
+        assert_eq!(tile_shape(&o).unwrap(), [185 + 4, 295 + 4, 590 + 4]);
+        let small = TileOptions { size_mm: [2.0, 1.0, 0.6], top_mm: 0.1, ..Default::default() };
+        let v = tile(&small).unwrap();
+        let [nz, ny, nx] = v.shape;
+        assert_eq!(v.shape, [22 + 4, 11 + 4, 47 + 4]);
+        let top = (0.1f64 / PRINTER_VOXEL_MM_XYZ[2]).round() as usize;
+        for z in 0..nz {
+            for y in 0..ny {
+                for x in 0..nx {
+                    let inside = (2..nz - 2).contains(&z) && (2..ny - 2).contains(&y) && (2..nx - 2).contains(&x);
+                    let l = v.get(z, y, x);
+                    if !inside {
+                        assert_eq!(l, AIR);
+                    } else if z >= nz - 2 - top {
+                        // 1 mm cells: the cell index is the voxel centre's position in mm, floored.
+                        let i = (((x - 2) as f64 + 0.5) * PRINTER_VOXEL_MM_XYZ[0]) as usize;
+                        let j = (((y - 2) as f64 + 0.5) * PRINTER_VOXEL_MM_XYZ[1]) as usize;
+                        assert_eq!(l, PRINTING[(i + 2 * j) % 5], "top at {z} {y} {x}");
+                    } else {
+                        assert_eq!(l, WHITE, "below the top at {z} {y} {x}");
+                    }
+                }
+            }
+        }
+        for bad in [[0.0, 1.0, 1.0], [f64::NAN, 1.0, 1.0], [2000.0, 1.0, 1.0]] {
+            assert!(tile_shape(&TileOptions { size_mm: bad, ..Default::default() }).is_err(), "{bad:?}");
+        }
     }
 }
