@@ -48,6 +48,15 @@ ifneq ($(filter-out local slurm,$(SCHEDULER))$(words $(SCHEDULER)),1)
 endif
 SHARDED_CONFIGS := a b b-tuned d
 shard-files = $(foreach i,$(shell seq 0 $$(( $(SHARDS) - 1 ))),$(OUT)/config-$(1)/shards/$(i)-of-$(SHARDS).npy)
+# Where and how the SLURM jobs run (README "Large prints"): partition, time limit per job, CPUs and
+# memory per job, at most this many array tasks at once, more sbatch flags.
+SLURM_PARTITION ?=
+SLURM_TIME ?=
+SLURM_CPUS ?=
+SLURM_MEM ?=
+SLURM_MAX_RUNNING ?=
+SLURM_OPTIONS ?=
+SLURM_FLAGS = $(if $(SLURM_PARTITION),--partition $(SLURM_PARTITION)) $(if $(SLURM_TIME),--time $(SLURM_TIME)) $(if $(SLURM_CPUS),--cpus $(SLURM_CPUS)) $(if $(SLURM_MEM),--mem $(SLURM_MEM)) $(if $(SLURM_MAX_RUNNING),--max-running $(SLURM_MAX_RUNNING)) $(if $(SLURM_OPTIONS),--options '$(SLURM_OPTIONS)')
 # What the SLURM jobs' make is given: the settings that decide the outputs, and the tools to use.
 SLURM_MAKE_VARS = VOLUME=$(VOLUME) QUALITY=$(QUALITY) SPP=$(SPP) SHARDS=$(SHARDS) RPNN_MODEL=$(RPNN_MODEL) RPNN_MODEL_GAUSS=$(RPNN_MODEL_GAUSS) RPNN_PRECISION=$(RPNN_PRECISION) BIN=$(BIN)
 
@@ -123,7 +132,7 @@ $(call shard-files,$(1)): $(OUT)/config-$(1)/shards/%-of-$(SHARDS).npy: $(CONFIG
 	$$(call config-work-$(1),--shard $$*/$(SHARDS))
 ifeq ($(SCHEDULER),slurm)
 $(OUT)/config-$(1)/appearance.npy: $(CONFIG_INPUTS_$(1)) | $(CONFIG_NEEDS_$(1))
-	bash pipelines/slurm-array.sh --tasks $(SHARDS) --target '$(OUT)/config-$(1)/shards/{i}-of-$(SHARDS).npy' --then $$@ --logs $(OUT)/config-$(1)/slurm -- $$(SLURM_MAKE_VARS)
+	bash pipelines/slurm-array.sh --tasks $(SHARDS) --target '$(OUT)/config-$(1)/shards/{i}-of-$(SHARDS).npy' --then $$@ --logs $(OUT)/config-$(1)/slurm $$(SLURM_FLAGS) -- $$(SLURM_MAKE_VARS)
 else
 $(OUT)/config-$(1)/appearance.npy: $(call shard-files,$(1))
 	@mkdir -p $$(@D) && cat $$(addsuffix .stages.jsonl,$$(basename $$(call shard-files,$(1)))) > $$(@D)/stages.jsonl

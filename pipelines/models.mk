@@ -49,7 +49,7 @@ endif
 # making its part with these rules; the target waits for the array.
 ifeq ($(SCHEDULER),slurm)
 rpnn-training-set: | build
-	bash pipelines/slurm-array.sh --tasks $(RPNN_PARTS) --target '$(RPNN_TRAINING)/part-{i}/manifest.json' --index-format %02d --logs $(RPNN_TRAINING)/slurm -- RPNN_TRAINING=$(RPNN_TRAINING) RPNN_PARTS=$(RPNN_PARTS) RPNN_PART_VOLUMES=$(RPNN_PART_VOLUMES) RPNN_SAMPLES_PER_VOLUME=$(RPNN_SAMPLES_PER_VOLUME) RPNN_SPP=$(RPNN_SPP) BIN=$(BIN)
+	bash pipelines/slurm-array.sh --tasks $(RPNN_PARTS) --target '$(RPNN_TRAINING)/part-{i}/manifest.json' --index-format %02d --logs $(RPNN_TRAINING)/slurm $(SLURM_FLAGS) -- RPNN_TRAINING=$(RPNN_TRAINING) RPNN_PARTS=$(RPNN_PARTS) RPNN_PART_VOLUMES=$(RPNN_PART_VOLUMES) RPNN_SAMPLES_PER_VOLUME=$(RPNN_SAMPLES_PER_VOLUME) RPNN_SPP=$(RPNN_SPP) BIN=$(BIN)
 endif
 
 $(RPNN_TRAINING)/part-%/manifest.json: | build
