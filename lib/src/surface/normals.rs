@@ -21,29 +21,67 @@ pub const TRUNCATE: f64 = 4.0;
 /// An SD that is not a positive number of mm, or whose kernels cannot be built along some axis
 /// (see [`check_sigma`]), is an error naming the setting "normal smoothing SD".
 pub fn outward_normals(volume: &Volume, positions: &[[i32; 3]], faces: &[u8], sigma_mm: f64) -> Result<Vec<[f32; 3]>> {
+    normals_in_slabs(volume, positions, faces, sigma_mm, SLAB_BYTES)
+}
+
+/// [`outward_normals`] with slabs of about `slab_bytes`.
+pub(super) fn normals_in_slabs(
+    volume: &Volume,
+    positions: &[[i32; 3]],
+    faces: &[u8],
+    sigma_mm: f64,
+    slab_bytes: usize,
+) -> Result<Vec<[f32; 3]>> {
     assert_eq!(positions.len(), faces.len());
     let kernels = check_sigma(volume, sigma_mm)?;
-    let shape = volume.shape;
+    let [nz, ny, nx] = volume.shape;
     let h = volume.voxel_size_zyx();
-    let occupancy: Vec<f64> = volume.labels.par_iter().map(|&l| if is_material(l) { 1.0 } else { 0.0 }).collect();
-    let indices: Vec<usize> =
-        positions.iter().map(|p| volume.index(p[0] as usize, p[1] as usize, p[2] as usize)).collect();
+    let halo = kernels[0].0.len().max(kernels[0].1.len()) / 2;
+    // The blur runs over slabs of whole z layers with `halo` layers of input on either side, so its
+    // memory is bounded whatever the volume's depth; the values at the slab's own layers are those
+    // of the blur of the whole volume (test), since a layer's output reads input within `halo`.
+    let plane_bytes = (ny * nx * 3 * std::mem::size_of::<f64>()).max(1);
+    let planes = (slab_bytes / plane_bytes).max(2 * halo + 1);
+    let step = (planes - 2 * halo).clamp(1, nz.max(1));
     let mut gradient = vec![[0.0f64; 3]; positions.len()];
-    let (mut field, mut scratch) = (Vec::new(), Vec::new());
-    for axis in 0..3 {
-        // ∂/∂axis of the blur: the derivative kernel along `axis`, the Gaussian along the others.
-        let ops: [AxisOperator; 3] = std::array::from_fn(|b| {
-            let kernel = if b == axis { &kernels[b].1 } else { &kernels[b].0 };
-            AxisOperator::from_correlation(shape[b], kernel, Boundary::Zero)
-        });
-        field.clone_from(&occupancy);
-        apply_separable(&mut field, &mut scratch, shape, [&ops[0], &ops[1], &ops[2]]);
-        for (g, &i) in gradient.iter_mut().zip(&indices) {
-            g[axis] = field[i] / h[axis];
+    let mut order: Vec<usize> = (0..positions.len()).collect();
+    order.sort_by_key(|&i| positions[i][0]);
+    let (mut occupancy, mut field, mut scratch) = (Vec::new(), Vec::new(), Vec::new());
+    let mut next = 0;
+    for z0 in (0..nz).step_by(step) {
+        let z1 = (z0 + step).min(nz);
+        let take = order[next..].iter().take_while(|&&i| (positions[i][0] as usize) < z1).count();
+        let in_slab = &order[next..next + take];
+        next += take;
+        if in_slab.is_empty() {
+            continue;
+        }
+        let (za, zb) = (z0.saturating_sub(halo), (z1 + halo).min(nz));
+        let shape = [zb - za, ny, nx];
+        occupancy.clear();
+        occupancy.par_extend(
+            volume.labels[za * ny * nx..zb * ny * nx].par_iter().map(|&l| if is_material(l) { 1.0 } else { 0.0 }),
+        );
+        for axis in 0..3 {
+            // ∂/∂axis of the blur: the derivative kernel along `axis`, the Gaussian along the others.
+            let ops: [AxisOperator; 3] = std::array::from_fn(|b| {
+                let kernel = if b == axis { &kernels[b].1 } else { &kernels[b].0 };
+                AxisOperator::from_correlation(shape[b], kernel, Boundary::Zero)
+            });
+            field.clone_from(&occupancy);
+            apply_separable(&mut field, &mut scratch, shape, [&ops[0], &ops[1], &ops[2]]);
+            for &i in in_slab {
+                let p = positions[i];
+                let at = ((p[0] as usize - za) * ny + p[1] as usize) * nx + p[2] as usize;
+                gradient[i][axis] = field[at] / h[axis];
+            }
         }
     }
     Ok(gradient.iter().zip(faces).map(|(g, &mask)| unit_outward(g, mask, sigma_mm)).collect())
 }
+
+/// About how much memory the blur of one slab of z layers may take (three f64 fields).
+const SLAB_BYTES: usize = 384 << 20;
 
 /// The smoothing and derivative kernels per axis (z, y, x) for an SD of `sigma_mm`, or an error
 /// naming the setting "normal smoothing SD" where it is not a positive number of mm or, in voxels

@@ -185,3 +185,35 @@ fn save_into_a_missing_folder_fails_and_writes_nothing() {
     let faces = npy::read_array::<u8>(&dir.path().join(FACES_FILE)).unwrap();
     assert_eq!((faces.shape, faces.data), (vec![1], vec![0b11_1111]));
 }
+
+#[test]
+fn normals_blurred_in_slabs_of_z_layers_equal_the_whole_volume_s_bit_for_bit() {
+    // A lumpy solid whose surface reaches every z layer; slabs of 1 plane's worth of memory force
+    // the smallest slabs (2·halo + 1 layers, one output layer each), 0 bytes one slab per layer.
+    let volume = voxelise([70, 14, 18], PRINTER_VOXEL_MM_XYZ, |z, y, x| {
+        (z * 7 + y * 3 + x * 5) % 11 < 6 || (z / 9 + x / 4) % 3 == 0
+    });
+    let surface = find(&volume, &Options::default()).unwrap();
+    assert!(surface.len() > 500);
+    let whole = super::normals::normals_in_slabs(
+        &volume,
+        &surface.positions,
+        &surface.faces,
+        DEFAULT_NORMAL_SIGMA_MM,
+        usize::MAX / 2,
+    )
+    .unwrap();
+    for slab_bytes in [0, 14 * 18 * 24 * 10] {
+        let slabs = super::normals::normals_in_slabs(
+            &volume,
+            &surface.positions,
+            &surface.faces,
+            DEFAULT_NORMAL_SIGMA_MM,
+            slab_bytes,
+        )
+        .unwrap();
+        let same = whole.iter().zip(&slabs).all(|(a, b)| a.map(f32::to_bits) == b.map(f32::to_bits));
+        assert!(same, "slabs of {slab_bytes} bytes give other normals");
+    }
+    assert!(whole.iter().zip(&surface.normals).all(|(a, b)| a.map(f32::to_bits) == b.map(f32::to_bits)));
+}
