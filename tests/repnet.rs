@@ -134,6 +134,21 @@ fn image_training_learns_and_writes_the_model() {
     for (a, b) in r.data.iter().zip(&pred.data) {
         assert!((a.clamp(0.0, 1.0) - b).abs() < 1e-6);
     }
+    // The per-sample PSNR (a Keras per-sample metric's mean, docs/repnet.md) from the unclamped
+    // render: each pixel's own PSNR on the [0.05, 0.95]-mapped values, averaged over the pixels.
+    let model_json: Value = serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
+    let max: Vec<f64> = (0..3).map(|c| model_json["domain"]["output_max"][c].as_f64().unwrap()).collect();
+    let map = |v: f32, c: usize| 0.05 + 0.9 * v as f64 / max[c];
+    let per_sample = (0..256)
+        .map(|p| {
+            let se: f64 = (0..3).map(|c| (map(r.data[p * 3 + c], c) - map(truth[p * 3 + c], c)).powi(2)).sum();
+            -10.0 * (se / 3.0).max(1e-10).log10()
+        })
+        .sum::<f64>()
+        / 256.0;
+    let logged = trained_rec["psnr_per_sample"][0].as_f64().unwrap();
+    assert!((logged - per_sample).abs() < 0.01, "logged per-sample PSNR {logged} vs {per_sample}");
+    assert!(logged > trained + 1.0, "the mean of per-pixel PSNRs ({logged}) should exceed the PSNR ({trained})");
 }
 
 #[test]

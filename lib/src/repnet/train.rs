@@ -123,7 +123,18 @@ pub struct LevelMetrics {
     pub nrmse: f64,
     /// Keras's MAPE in percent, on the network's normalised outputs (as the thesis logged it).
     pub mape: f64,
+    /// The mean over the cells of each cell's own PSNR, −10·log10 of its squared error averaged
+    /// over its outputs, on the network's normalised outputs (`output_range`): what a Keras metric
+    /// function that returns one value per sample reports. It is not a PSNR of the image (the mean
+    /// of logarithms is at least the logarithm of the mean), but it is the number the thesis's
+    /// Table 5.1 result (33.8 dB) matches; docs/repnet.md, "Table 5.1 at the thesis's settings".
+    /// A cell's squared error is floored at [`PER_SAMPLE_MSE_FLOOR`].
+    pub psnr_per_sample: f64,
 }
+
+/// The least squared error of one cell in [`LevelMetrics::psnr_per_sample`] (100 dB), so that an
+/// exactly reproduced cell does not make the mean infinite.
+pub const PER_SAMPLE_MSE_FLOOR: f64 = 1e-10;
 
 #[derive(Debug, Clone)]
 pub struct TrainSummary {
@@ -387,14 +398,16 @@ pub fn level_metrics(model: &Model, data: &GridData, level: usize, cells: &[usiz
         }
     }
     let pred = model.query_normalised(&positions, &model.level_sigma(level));
-    let (mut se, mut ape) = (0.0f64, 0.0f64);
+    let (mut se, mut ape, mut per_sample) = (0.0f64, 0.0f64, 0.0f64);
     for (k, &cell) in cells.iter().enumerate() {
         let base = (level * data.cells() + cell) * o;
+        let mut se_normalised = 0.0f64;
         for c in 0..o {
             let yn = pred[k * o + c];
             let truth = data.values[base + c];
             let tn = model.normalise(c, truth);
             ape += ((yn - tn).abs() / tn.abs().max(1e-7)) as f64;
+            se_normalised += ((yn - tn) as f64).powi(2);
             let peak = data.peak[c];
             if peak > 0.0 {
                 let mut y = model.denormalise(c, yn);
@@ -404,10 +417,17 @@ pub fn level_metrics(model: &Model, data: &GridData, level: usize, cells: &[usiz
                 se += (((y - truth) / peak) as f64).powi(2);
             }
         }
+        per_sample += -10.0 * (se_normalised / o.max(1) as f64).max(PER_SAMPLE_MSE_FLOOR).log10();
     }
     let count = (cells.len() * o).max(1) as f64;
     let mse = se / count;
-    LevelMetrics { mse, psnr: -10.0 * mse.max(1e-30).log10(), nrmse: mse.sqrt(), mape: 100.0 * ape / count }
+    LevelMetrics {
+        mse,
+        psnr: -10.0 * mse.max(1e-30).log10(),
+        nrmse: mse.sqrt(),
+        mape: 100.0 * ape / count,
+        psnr_per_sample: per_sample / cells.len().max(1) as f64,
+    }
 }
 
 /// At most `max` distinct cells drawn at random from `pool` (all of it when it is small enough), sorted.
@@ -678,10 +698,11 @@ fn record(
     let round = |x: f64, k: f64| (x * k).round() / k;
     let psnr: Vec<f64> = metrics.iter().map(|m| round(m.psnr, 1e3)).collect();
     let nrmse: Vec<f64> = metrics.iter().map(|m| round(m.nrmse, 1e6)).collect();
+    let psnr_per_sample: Vec<f64> = metrics.iter().map(|m| round(m.psnr_per_sample, 1e3)).collect();
     let mape = metrics.iter().map(|m| m.mape).sum::<f64>() / metrics.len().max(1) as f64;
     let fields = json!({
         "step": step, "samples": samples, "epoch": round(samples as f64 / per_epoch as f64, 1e3),
-        "loss": loss, "psnr": psnr, "nrmse": nrmse, "mape": round(mape, 1e4), "lr": lr,
+        "loss": loss, "psnr": psnr, "psnr_per_sample": psnr_per_sample, "nrmse": nrmse, "mape": round(mape, 1e4), "lr": lr,
         "samples_per_s": round(samples as f64 / train_seconds.max(1e-9), 1.0), "elapsed_s": round(elapsed, 1e3),
     });
     let mut fields = fields;
@@ -708,6 +729,60 @@ mod tests {
         assert!((learning_rate(1.0, 0.5, 1) - 1.0).abs() < 1e-12);
         assert!((learning_rate(1.0, 0.25, 1) - 0.505).abs() < 1e-12);
         assert!((learning_rate(1.0, 1.0, 1) - 0.01).abs() < 1e-12);
+    }
+
+    /// A network whose weights are all zero outputs sigmoid(0) = 0.5 everywhere; every metric is
+    /// then known in closed form, the per-sample PSNR (the mean of the cells' own PSNRs, on the
+    /// normalised outputs) included.
+    #[test]
+    fn per_sample_psnr_is_the_mean_of_the_cells_own_psnr() {
+        use super::super::config::Config;
+        use super::super::model::Domain;
+        let config = Config {
+            posenc_size: 2,
+            posenc_scale: 2.0,
+            layer_depth: 2,
+            layer_width: 4,
+            skip_connection: 0,
+            layer_depth_2: 0,
+            layer_width_2: 0,
+            output_dimensions: 2,
+            batch_size: 4,
+            learning_rate: 1e-3,
+            final_activation: "sigmoid".into(),
+            log: "No log".into(),
+            input_dimensions: Some(2),
+            epochs: 1,
+            restarts: 0,
+            super_sampling: false,
+            output_range: [0.0, 1.0],
+        };
+        // 1 × 2 cells, 2 outputs, maxima 1: cell 0 = (0.5, 0.4), cell 1 = (1.0, 1.0).
+        let values = vec![0.5, 0.4, 1.0, 1.0];
+        let data =
+            GridData { shape: vec![1, 2], level_sd: vec![0.0], outputs: 2, values, peak: vec![1.0; 2], clip: false };
+        let domain = Domain {
+            kind: "image".into(),
+            shape: vec![1, 2],
+            level_sd: vec![0.0],
+            output_max: data.output_max(),
+            output_names: vec!["a".into(), "b".into()],
+            source: "test".into(),
+        };
+        let mut model = Model::new(&config, domain, 1).unwrap();
+        model.network.params.fill(0.0);
+        let m = level_metrics(&model, &data, 0, &[0, 1]);
+        // Squared errors: cell 0 (0, 0.01), cell 1 (0.25, 0.25).
+        let (mse0, mse1): (f64, f64) = (0.01 / 2.0, 0.25);
+        let mse: f64 = (0.01 + 0.5) / 4.0;
+        assert!((m.psnr - -10.0 * mse.log10()).abs() < 1e-5, "{m:?}");
+        let per_sample = -5.0 * (mse0.log10() + mse1.log10());
+        assert!((m.psnr_per_sample - per_sample).abs() < 1e-5, "{m:?}");
+        assert!(m.psnr_per_sample > m.psnr + 5.0, "{m:?}");
+        // An exactly reproduced cell counts as 100 dB (the floor), not as infinity.
+        let exact = GridData { values: vec![0.5, 0.5, 0.5, 0.5], ..data };
+        let m = level_metrics(&model, &exact, 0, &[0, 1]);
+        assert!((m.psnr_per_sample - 100.0).abs() < 1e-9, "{m:?}");
     }
 }
 
