@@ -324,7 +324,9 @@ impl TrainingManifest {
             match part.shard {
                 Some(s) if s == (Shard { index, count }) => {}
                 Some(s) => {
-                    return bad(format!("shard {s}, but it is part {index} of {count} given: expected {index}/{count}"));
+                    return bad(format!(
+                        "shard {s}, but it is part {index} of {count} given: expected {index}/{count}"
+                    ));
                 }
                 None => return bad("a whole set's manifest, not a shard's".into()),
             }
