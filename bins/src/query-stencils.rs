@@ -177,7 +177,7 @@ fn run(args: &Args) -> Result<()> {
         "stencils",
         json!({"source": source_name, "volume": args.volume, "n": positions.len(),
                "shard": args.shard.shard.map(|s| s.to_string()), "total": total, "out_shape": volume.shape,
-               "prepare_s": prepare_s, "query_and_write_s": query_s,
+               "prepare_s": prepare_s, "query_and_write_s": query_s, "table_bytes": source.table_bytes(),
                "voxels_per_s": positions.len() as f64 / query_s.max(1e-9),
                "output": if to_stdout { PathBuf::from("-") } else { files.stencils }}),
     );

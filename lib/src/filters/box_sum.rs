@@ -1,33 +1,131 @@
-//! Exact box sums over a labelled volume: one summed-area table of integer counts per label.
+//! Exact box sums over a labelled volume: a tiled summed-area table of integer counts per label.
 //!
 //! A float32 summed-area table over σ values loses digits as the prefix sums grow (a 512³ volume
 //! sums 1.3·10⁸ values into 24-bit mantissas); integer counts are exact for any box, and a box
 //! mean of σ is then Σ_label σ_label · count_label / k³ computed in f64. The same structure serves
 //! the box pyramid (Config A's blurred grid) and the box stencils.
+//!
+//! A plain table of u32 prefix counts costs 4 bytes per voxel per label (20 B/voxel for five
+//! materials: 26 GB for a 1.3 G-voxel figurine). Instead the volume is cut into tiles of T³
+//! voxels (T = 32) and the prefix count P(z, y, x) of the box [0, z)×[0, y)×[0, x) is split at
+//! the tile corner (Z, Y, X) below (z, y, x) into eight disjoint parts, one per subset S of the
+//! axes: the count over Π_{a∈S}[A_a, a) × Π_{a∉S}[0, A_a).
+//!
+//! - S = {}: P at the tile corners (one u32 per tile).
+//! - S = {a}: the slab of tiles with tile index a fixed and the other two below: a table over
+//!   (a at full resolution) × (the other axes' tile counts), voxels/T² u32.
+//! - S = two axes b, c: the tiles before this one along the third axis a, in the box's partial
+//!   range on b and c. Along each line of tiles on axis a, the *constant* tiles (the label fills
+//!   every voxel of the tile that lies in the volume, or none) add their extent on a times
+//!   (d_b·d_c), so only a running count of voxels is kept per tile; the *mixed* tiles' sums are
+//!   kept as one T×T u32 slab per mixed tile (the running sum of the mixed tiles before it).
+//! - S = all axes: the prefix count within the tile, u16 (T³ = 32 768 fits): stored only for
+//!   mixed tiles; an empty tile gives 0 and a full tile d_z·d_y·d_x.
+//!
+//! So memory grows with the number of (label, tile) pairs where the label is neither absent nor
+//! filling the tile: 2·T³ + 12·T² bytes each (2.4 B per voxel of such a tile), plus 44 bytes per
+//! tile and label for the corners, the running counts and the S = {a} tables. Each count is
+//! exactly the old table's (`tests::reference` keeps the old one to compare).
 
 use crate::volume::Volume;
 use crate::{Error, Result};
 use rayon::prelude::*;
 
+/// Default tile edge T = 2^5 = 32: T³ = 32 768 fits the u16 local counts.
+pub const TILE_SHIFT: u32 = 5;
+
+/// `TileEntry::local` of a tile without the label, and of a tile that the label fills.
+const EMPTY: u32 = u32::MAX;
+const FULL: u32 = u32::MAX - 1;
+/// `TileEntry::slab` when no mixed tile lies before this one on the line.
+const NO_SLAB: u32 = u32::MAX;
+
+/// What one label needs at one tile corner (iz, iy, ix), 0 ≤ i ≤ tiles per axis.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(32))]
+struct TileEntry {
+    /// P at the corner (iz·T, iy·T, ix·T).
+    corner: u32,
+    /// EMPTY, FULL, or the index of the tile's local prefix counts (tile (iz, iy, ix)).
+    local: u32,
+    /// Per axis a: voxels on a of the full tiles before this one on its line along a (same tile
+    /// indices on the other axes).
+    full: [u32; 3],
+    /// Per axis a: the slab of the mixed tiles before this one on its line along a, or NO_SLAB.
+    slab: [u32; 3],
+}
+
+impl Default for TileEntry {
+    fn default() -> Self {
+        TileEntry { corner: 0, local: EMPTY, full: [0; 3], slab: [NO_SLAB; 3] }
+    }
+}
+
+/// The tables of one label.
+struct LabelTables {
+    /// (tz+1)·(ty+1)·(tx+1) entries, z slowest.
+    tiles: Vec<TileEntry>,
+    /// Per axis a, the S = {a} term: shape (n_a + 1 on axis a, tiles + 1 on the other axes), in
+    /// (z, y, x) order.
+    edges: [Vec<u32>; 3],
+    /// Per axis a, T×T slabs over the other two axes (in (z, y, x) order), inclusive: entry
+    /// (d_b − 1)·T + d_c − 1 is the count in [B, B + d_b) × [C, C + d_c).
+    slabs: [Vec<u32>; 3],
+    /// T³ inclusive local prefix counts per mixed tile: entry ((d_z−1)·T + d_y−1)·T + d_x−1.
+    locals: Vec<u16>,
+}
+
 pub struct LabelBoxSums {
     shape: [usize; 3],
     labels: Vec<u8>,
-    /// Per label, inclusive prefix counts of shape (z+1, y+1, x+1); index 0 on an axis is the empty prefix.
-    tables: Vec<Vec<u32>>,
+    shift: u32,
+    /// Tiles per axis: ceil(n / T).
+    tiles: [usize; 3],
+    tables: Vec<LabelTables>,
 }
 
 impl LabelBoxSums {
-    /// Builds one table for each of `labels`.
+    /// Builds the tables for each of `labels`.
     pub fn new(volume: &Volume, labels: &[u8]) -> Result<Self> {
+        Self::with_tile_shift(volume, labels, TILE_SHIFT)
+    }
+
+    /// As `new` with tiles of 2^`shift` voxels per axis (1 ≤ shift ≤ 5); the counts are the same
+    /// whatever the tile, only memory and speed differ.
+    pub fn with_tile_shift(volume: &Volume, labels: &[u8], shift: u32) -> Result<Self> {
         if volume.len() > u32::MAX as usize {
             return Err(Error::invalid(format!("volume of {} voxels is too large for 32-bit counts", volume.len())));
         }
-        let tables = labels.iter().map(|&label| prefix_counts(volume, label)).collect();
-        Ok(LabelBoxSums { shape: volume.shape, labels: labels.to_vec(), tables })
+        if !(1..=5).contains(&shift) {
+            return Err(Error::invalid(format!("tile shift {shift} is outside 1..=5")));
+        }
+        let t = 1usize << shift;
+        let tiles: [usize; 3] = std::array::from_fn(|a| volume.shape[a].div_ceil(t));
+        let histograms = tile_histograms(volume, shift, tiles);
+        let tables = labels.iter().map(|&label| build_label(volume, label, shift, tiles, &histograms)).collect();
+        Ok(LabelBoxSums { shape: volume.shape, labels: labels.to_vec(), shift, tiles, tables })
     }
 
     pub fn labels(&self) -> &[u8] {
         &self.labels
+    }
+
+    /// Bytes of the tables (all labels).
+    pub fn bytes(&self) -> usize {
+        self.tables
+            .iter()
+            .map(|t| {
+                t.tiles.len() * std::mem::size_of::<TileEntry>()
+                    + t.edges.iter().chain(&t.slabs).map(|v| v.len() * 4).sum::<usize>()
+                    + t.locals.len() * 2
+            })
+            .sum()
+    }
+
+    /// Number of (label, tile) pairs with stored local counts (tiles the label neither misses nor fills).
+    pub fn mixed_tiles(&self) -> usize {
+        let t3 = 1usize << (3 * self.shift);
+        self.tables.iter().map(|t| t.locals.len() / t3).sum()
     }
 
     /// Number of voxels of the `i`-th label in the box `lo..hi` per axis (z, y, x); the box may
@@ -42,8 +140,7 @@ impl LabelBoxSums {
             return 0;
         }
         let t = &self.tables[i];
-        let (sy, sz) = (self.shape[2] + 1, (self.shape[1] + 1) * (self.shape[2] + 1));
-        let at = |z: usize, y: usize, x: usize| t[z * sz + y * sy + x];
+        let at = |z: usize, y: usize, x: usize| self.prefix(t, [z, y, x]);
         // Inclusion–exclusion in wrapping arithmetic: the exact result is non-negative and fits.
         at(z1, y1, x1)
             .wrapping_sub(at(z0, y1, x1))
@@ -54,61 +151,514 @@ impl LabelBoxSums {
             .wrapping_add(at(z1, y0, x0))
             .wrapping_sub(at(z0, y0, x0))
     }
-}
 
-/// Inclusive prefix counts of `label`, computed axis by axis (x within rows, then y, then z).
-fn prefix_counts(volume: &Volume, label: u8) -> Vec<u32> {
-    let [nz, ny, nx] = volume.shape;
-    let (sy, sz) = (nx + 1, (ny + 1) * (nx + 1));
-    let mut table = vec![0u32; (nz + 1) * sz];
-    // Each z slab (except the empty z = 0 prefix) is filled with its own 2D prefix sums in parallel.
-    table[sz..].par_chunks_mut(sz).enumerate().for_each(|(z, slab)| {
-        for y in 0..ny {
-            let labels = &volume.labels[(z * ny + y) * nx..(z * ny + y + 1) * nx];
-            let (prev, row) = slab.split_at_mut((y + 1) * sy);
-            let above = &prev[y * sy..(y + 1) * sy];
-            let row = &mut row[..sy];
-            let mut run = 0u32;
-            for x in 0..nx {
-                run += (labels[x] == label) as u32;
-                row[x + 1] = above[x + 1] + run;
+    /// P(p): the label's voxels in [0, p_z)×[0, p_y)×[0, p_x), for p within 0..=shape.
+    #[inline]
+    fn prefix(&self, t: &LabelTables, p: [usize; 3]) -> u32 {
+        if p[0] == 0 || p[1] == 0 || p[2] == 0 {
+            return 0;
+        }
+        let (shift, mask) = (self.shift, (1usize << self.shift) - 1);
+        let i = p.map(|v| v >> shift);
+        let d = p.map(|v| v & mask);
+        let [_, gy, gx] = self.tiles.map(|n| n + 1);
+        let entry = &t.tiles[(i[0] * gy + i[1]) * gx + i[2]];
+        let mut sum = entry.corner;
+        // S = {a}: the edge tables (zero where d_a = 0).
+        sum += t.edges[0][(p[0] * gy + i[1]) * gx + i[2]];
+        sum += t.edges[1][(i[0] * (self.shape[1] + 1) + p[1]) * gx + i[2]];
+        sum += t.edges[2][(i[0] * gy + i[1]) * (self.shape[2] + 1) + p[2]];
+        // S = the two axes other than a: full tiles' running count and mixed tiles' slab.
+        let tile = 1usize << shift;
+        for (a, (b, c)) in [(0, (1, 2)), (1, (0, 2)), (2, (0, 1))] {
+            if d[b] > 0 && d[c] > 0 {
+                sum += entry.full[a] * (d[b] * d[c]) as u32;
+                if entry.slab[a] != NO_SLAB {
+                    sum += t.slabs[a][(entry.slab[a] as usize * tile + d[b] - 1) * tile + d[c] - 1];
+                }
             }
         }
-    });
-    // Then accumulate along z.
-    for z in 1..nz {
-        let (prev, rest) = table.split_at_mut((z + 1) * sz);
-        let below = &prev[z * sz..];
-        rest[..sz].par_iter_mut().zip(below.par_iter()).for_each(|(v, b)| *v += b);
+        // S = all axes: within the tile.
+        if d[0] > 0 && d[1] > 0 && d[2] > 0 {
+            sum += local_count(entry.local, &t.locals, shift, d);
+        }
+        sum
     }
-    table
+}
+
+/// The label's count in [0, d) of a tile (0 ≤ d ≤ the tile's extent) from its `local` tag.
+#[inline]
+fn local_count(local: u32, locals: &[u16], shift: u32, d: [usize; 3]) -> u32 {
+    if d[0] == 0 || d[1] == 0 || d[2] == 0 {
+        return 0;
+    }
+    match local {
+        EMPTY => 0,
+        FULL => (d[0] * d[1] * d[2]) as u32,
+        k => locals[(((k as usize) << shift | (d[0] - 1)) << shift | (d[1] - 1)) << shift | (d[2] - 1)] as u32,
+    }
+}
+
+/// Per tile (z slowest), the number of voxels of each label value.
+fn tile_histograms(volume: &Volume, shift: u32, tiles: [usize; 3]) -> Vec<[u32; 256]> {
+    let [_, ny, nx] = volume.shape;
+    (0..tiles.iter().product::<usize>())
+        .into_par_iter()
+        .map(|index| {
+            let (origin, extent) = tile_box(volume.shape, shift, tiles, index);
+            let mut h = [0u32; 256];
+            for z in origin[0]..origin[0] + extent[0] {
+                for y in origin[1]..origin[1] + extent[1] {
+                    let row = (z * ny + y) * nx + origin[2];
+                    for &l in &volume.labels[row..row + extent[2]] {
+                        h[l as usize] += 1;
+                    }
+                }
+            }
+            h
+        })
+        .collect()
+}
+
+/// Origin and extent (voxels inside the volume) of tile `index` (z slowest).
+fn tile_box(shape: [usize; 3], shift: u32, tiles: [usize; 3], index: usize) -> ([usize; 3], [usize; 3]) {
+    let i = [index / (tiles[1] * tiles[2]), index / tiles[2] % tiles[1], index % tiles[2]];
+    let origin: [usize; 3] = std::array::from_fn(|a| i[a] << shift);
+    let extent = std::array::from_fn(|a| (shape[a] - origin[a]).min(1 << shift));
+    (origin, extent)
+}
+
+fn build_label(volume: &Volume, label: u8, shift: u32, tiles: [usize; 3], histograms: &[[u32; 256]]) -> LabelTables {
+    let shape = volume.shape;
+    let tile = 1usize << shift;
+    let t3 = tile * tile * tile;
+    let tile_count = tiles.iter().product::<usize>();
+    let extent_of = |index: usize| tile_box(shape, shift, tiles, index).1;
+    // Kinds, and the local prefix counts of the mixed tiles.
+    let mut kinds = vec![EMPTY; tile_count];
+    let mut mixed = Vec::new();
+    for (index, kind) in kinds.iter_mut().enumerate() {
+        let n = histograms[index][label as usize] as usize;
+        let e = extent_of(index);
+        if n == e[0] * e[1] * e[2] {
+            *kind = FULL;
+        } else if n > 0 {
+            *kind = mixed.len() as u32;
+            mixed.push(index);
+        }
+    }
+    let mut locals = vec![0u16; mixed.len() * t3];
+    locals.par_chunks_mut(t3.max(1)).zip(mixed.par_iter()).for_each(|(table, &index)| {
+        let (origin, extent) = tile_box(shape, shift, tiles, index);
+        local_prefix(volume, label, origin, extent, tile, table)
+    });
+    // The tile's count in [0, d) for 0 ≤ d ≤ its extent.
+    let in_tile = |i: [usize; 3], d: [usize; 3]| {
+        local_count(kinds[(i[0] * tiles[1] + i[1]) * tiles[2] + i[2]], &locals, shift, d)
+    };
+    let extents = |i: [usize; 3]| -> [usize; 3] { std::array::from_fn(|a| (shape[a] - (i[a] << shift)).min(tile)) };
+    let grid = tiles.map(|n| n + 1);
+    let mut entries = vec![TileEntry::default(); grid.iter().product()];
+    let at = |i: [usize; 3]| (i[0] * grid[1] + i[1]) * grid[2] + i[2];
+    // S = {}: P at the tile corners, a 3D prefix of the tiles' totals.
+    for iz in 0..tiles[0] {
+        for iy in 0..tiles[1] {
+            for ix in 0..tiles[2] {
+                let index = (iz * tiles[1] + iy) * tiles[2] + ix;
+                let n = histograms[index][label as usize];
+                let c = |dz: usize, dy: usize, dx: usize| entries[at([iz + dz, iy + dy, ix + dx])].corner;
+                let v = n
+                    .wrapping_add(c(0, 1, 1))
+                    .wrapping_add(c(1, 0, 1))
+                    .wrapping_add(c(1, 1, 0))
+                    .wrapping_sub(c(0, 0, 1))
+                    .wrapping_sub(c(0, 1, 0))
+                    .wrapping_sub(c(1, 0, 0))
+                    .wrapping_add(c(0, 0, 0));
+                entries[at([iz + 1, iy + 1, ix + 1])].corner = v;
+                entries[at([iz, iy, ix])].local = kinds[index];
+            }
+        }
+    }
+    // S = {a}: for each position p on axis a, a 2D prefix over the other axes' tiles of the
+    // tiles' counts in [A, p) on a and whole on the others.
+    let edges: [Vec<u32>; 3] = std::array::from_fn(|a| {
+        let (b, c) = others(a);
+        let planes: Vec<Vec<u32>> = (0..=shape[a])
+            .into_par_iter()
+            .map(|p| {
+                let mut plane = vec![0u32; grid[b] * grid[c]];
+                let (ia, da) = (p >> shift, p & (tile - 1));
+                if da == 0 {
+                    return plane;
+                }
+                for jb in 0..tiles[b] {
+                    for jc in 0..tiles[c] {
+                        let mut i = [0; 3];
+                        (i[a], i[b], i[c]) = (ia, jb, jc);
+                        let mut d = extents(i);
+                        d[a] = da;
+                        let v = in_tile(i, d);
+                        let q = |kb: usize, kc: usize| plane[kb * grid[c] + kc];
+                        plane[(jb + 1) * grid[c] + jc + 1] =
+                            v.wrapping_add(q(jb, jc + 1)).wrapping_add(q(jb + 1, jc)).wrapping_sub(q(jb, jc));
+                    }
+                }
+                plane
+            })
+            .collect();
+        let mut dims = grid;
+        dims[a] = shape[a] + 1;
+        let mut table = vec![0u32; dims.iter().product()];
+        for (p, plane) in planes.iter().enumerate() {
+            for kb in 0..grid[b] {
+                for kc in 0..grid[c] {
+                    let mut k = [0; 3];
+                    (k[a], k[b], k[c]) = (p, kb, kc);
+                    table[(k[0] * dims[1] + k[1]) * dims[2] + k[2]] = plane[kb * grid[c] + kc];
+                }
+            }
+        }
+        table
+    });
+    // S = two axes b, c: along each line of tiles on axis a, the running voxel count of the full
+    // tiles and the running slab of the mixed tiles' counts in [B, B + d_b) × [C, C + d_c).
+    let mut slabs: [Vec<u32>; 3] = Default::default();
+    for a in 0..3 {
+        let (b, c) = others(a);
+        let lines: Vec<(Vec<(u32, u32)>, Vec<u32>)> = (0..tiles[b] * tiles[c])
+            .into_par_iter()
+            .map(|line| {
+                let (jb, jc) = (line / tiles[c], line % tiles[c]);
+                let mut per_tile = Vec::with_capacity(grid[a]);
+                let mut line_slabs: Vec<u32> = Vec::new();
+                let (mut full, mut slab) = (0u32, NO_SLAB);
+                for ia in 0..=tiles[a] {
+                    per_tile.push((full, slab));
+                    if ia == tiles[a] {
+                        break;
+                    }
+                    let mut i = [0; 3];
+                    (i[a], i[b], i[c]) = (ia, jb, jc);
+                    let e = extents(i);
+                    match kinds[(i[0] * tiles[1] + i[1]) * tiles[2] + i[2]] {
+                        EMPTY => {}
+                        FULL => full += e[a] as u32,
+                        _ => {
+                            let previous = slab;
+                            slab = (line_slabs.len() / (tile * tile)) as u32;
+                            for db in 1..=tile {
+                                for dc in 1..=tile {
+                                    let mut d = [0; 3];
+                                    (d[a], d[b], d[c]) = (e[a], db.min(e[b]), dc.min(e[c]));
+                                    let before = if previous == NO_SLAB {
+                                        0
+                                    } else {
+                                        line_slabs[(previous as usize * tile + db - 1) * tile + dc - 1]
+                                    };
+                                    line_slabs.push(before + in_tile(i, d));
+                                }
+                            }
+                        }
+                    }
+                }
+                (per_tile, line_slabs)
+            })
+            .collect();
+        let mut pool = Vec::with_capacity(lines.iter().map(|l| l.1.len()).sum());
+        for (line, (per_tile, line_slabs)) in lines.into_iter().enumerate() {
+            let first = (pool.len() / (tile * tile)) as u32;
+            pool.extend_from_slice(&line_slabs);
+            let (jb, jc) = (line / tiles[c], line % tiles[c]);
+            for (ia, (full, slab)) in per_tile.into_iter().enumerate() {
+                let mut i = [0; 3];
+                (i[a], i[b], i[c]) = (ia, jb, jc);
+                let entry = &mut entries[at(i)];
+                entry.full[a] = full;
+                entry.slab[a] = if slab == NO_SLAB { NO_SLAB } else { first + slab };
+            }
+        }
+        slabs[a] = pool;
+    }
+    LabelTables { tiles: entries, edges, slabs, locals }
+}
+
+/// The two axes other than `a`, in (z, y, x) order.
+fn others(a: usize) -> (usize, usize) {
+    match a {
+        0 => (1, 2),
+        1 => (0, 2),
+        _ => (0, 1),
+    }
+}
+
+/// Inclusive prefix counts of `label` within one tile (voxels outside the volume count 0).
+fn local_prefix(volume: &Volume, label: u8, origin: [usize; 3], extent: [usize; 3], tile: usize, table: &mut [u16]) {
+    let [_, ny, nx] = volume.shape;
+    let plane = tile * tile;
+    for dz in 0..tile {
+        for dy in 0..tile {
+            let at = (dz * tile + dy) * tile;
+            let mut run = 0u16;
+            if dz < extent[0] && dy < extent[1] {
+                let row = ((origin[0] + dz) * ny + origin[1] + dy) * nx + origin[2];
+                let labels = &volume.labels[row..row + extent[2]];
+                for (dx, &l) in labels.iter().enumerate() {
+                    run += (l == label) as u16;
+                    table[at + dx] = run;
+                }
+            }
+            for v in &mut table[at + extent[2].min(tile)..at + tile] {
+                *v = run;
+            }
+            // Inclusion–exclusion with the row above and the plane before, in wrapping u16
+            // arithmetic: the exact result is at most T³ and fits.
+            for dx in 0..tile {
+                let mut v = table[at + dx];
+                if dy > 0 {
+                    v = v.wrapping_add(table[at - tile + dx]);
+                }
+                if dz > 0 {
+                    v = v.wrapping_add(table[at - plane + dx]);
+                    if dy > 0 {
+                        v = v.wrapping_sub(table[at - plane - tile + dx]);
+                    }
+                }
+                table[at + dx] = v;
+            }
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    /// The former implementation: per label, inclusive prefix counts of shape (z+1, y+1, x+1).
+    pub(super) mod reference {
+        use crate::volume::Volume;
+
+        pub struct ReferenceSums {
+            shape: [usize; 3],
+            tables: Vec<Vec<u32>>,
+        }
+
+        impl ReferenceSums {
+            pub fn new(volume: &Volume, labels: &[u8]) -> Self {
+                ReferenceSums {
+                    shape: volume.shape,
+                    tables: labels.iter().map(|&l| prefix_counts(volume, l)).collect(),
+                }
+            }
+
+            pub fn bytes(&self) -> usize {
+                self.tables.iter().map(|t| t.len() * 4).sum()
+            }
+
+            pub fn count(&self, i: usize, lo: [i64; 3], hi: [i64; 3]) -> u32 {
+                let clip = |a: usize, v: i64| v.clamp(0, self.shape[a] as i64) as usize;
+                let (z0, z1) = (clip(0, lo[0]), clip(0, hi[0]));
+                let (y0, y1) = (clip(1, lo[1]), clip(1, hi[1]));
+                let (x0, x1) = (clip(2, lo[2]), clip(2, hi[2]));
+                if z0 >= z1 || y0 >= y1 || x0 >= x1 {
+                    return 0;
+                }
+                let t = &self.tables[i];
+                let (sy, sz) = (self.shape[2] + 1, (self.shape[1] + 1) * (self.shape[2] + 1));
+                let at = |z: usize, y: usize, x: usize| t[z * sz + y * sy + x];
+                at(z1, y1, x1)
+                    .wrapping_sub(at(z0, y1, x1))
+                    .wrapping_sub(at(z1, y0, x1))
+                    .wrapping_sub(at(z1, y1, x0))
+                    .wrapping_add(at(z0, y0, x1))
+                    .wrapping_add(at(z0, y1, x0))
+                    .wrapping_add(at(z1, y0, x0))
+                    .wrapping_sub(at(z0, y0, x0))
+            }
+        }
+
+        fn prefix_counts(volume: &Volume, label: u8) -> Vec<u32> {
+            let [nz, ny, nx] = volume.shape;
+            let (sy, sz) = (nx + 1, (ny + 1) * (nx + 1));
+            let mut table = vec![0u32; (nz + 1) * sz];
+            for z in 0..nz {
+                for y in 0..ny {
+                    let mut run = 0u32;
+                    for x in 0..nx {
+                        run += (volume.labels[(z * ny + y) * nx + x] == label) as u32;
+                        let above = table[(z + 1) * sz + y * sy + x + 1];
+                        table[(z + 1) * sz + (y + 1) * sy + x + 1] = above + run;
+                    }
+                }
+                for j in 0..sz {
+                    table[(z + 1) * sz + j] += table[z * sz + j];
+                }
+            }
+            table
+        }
+    }
+
+    use reference::ReferenceSums;
+
+    /// splitmix64: a small deterministic generator for the randomized tests.
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> u64 {
+            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^ (z >> 31)
+        }
+        fn below(&mut self, n: u64) -> u64 {
+            self.next() % n.max(1)
+        }
+        fn range(&mut self, lo: i64, hi: i64) -> i64 {
+            lo + self.below((hi - lo) as u64) as i64
+        }
+    }
+
+    /// Large constant regions (a ball, a slab, layers) and a noisy block of random labels.
+    fn mixed_volume(shape: [usize; 3], seed: u64) -> Volume {
+        let mut rng = Rng(seed);
+        let [nz, ny, nx] = shape;
+        let centre = [nz as f64 * 0.6, ny as f64 * 0.4, nx as f64 * 0.5];
+        let radius = nz.max(ny).max(nx) as f64 * 0.35;
+        let noise = [nz / 5..nz / 5 + nz / 3 + 1, 0..ny / 2 + 1, nx / 3..nx / 3 + nx / 4 + 1];
+        let mut labels = Vec::with_capacity(shape.iter().product());
+        for z in 0..nz {
+            for y in 0..ny {
+                for x in 0..nx {
+                    let r2 = (z as f64 - centre[0]).powi(2)
+                        + (y as f64 - centre[1]).powi(2)
+                        + (x as f64 - centre[2]).powi(2);
+                    let l = if noise[0].contains(&z) && noise[1].contains(&y) && noise[2].contains(&x) {
+                        rng.below(4) as u8
+                    } else if r2 < radius * radius {
+                        2
+                    } else if x < nx / 4 {
+                        1
+                    } else if z % 7 < 2 {
+                        3
+                    } else {
+                        0
+                    };
+                    labels.push(l);
+                }
+            }
+        }
+        Volume::new(shape, labels, [1.0; 3])
+    }
+
     #[test]
     fn counts_match_brute_force_including_boxes_outside_the_volume() {
         let shape = [5, 6, 7];
         let labels: Vec<u8> = (0..210).map(|i| ((i * 7 + i / 3) % 4) as u8).collect();
         let volume = Volume::new(shape, labels.clone(), [1.0; 3]);
-        let sums = LabelBoxSums::new(&volume, &[0, 3]).unwrap();
-        for (i, &label) in [0u8, 3].iter().enumerate() {
-            for lo in [[-2i64, 1, 0], [0, 0, 0], [3, -4, 5], [4, 5, 6]] {
-                for size in [1i64, 2, 4, 8] {
-                    let hi = [lo[0] + size, lo[1] + size, lo[2] + size];
-                    let mut brute = 0;
-                    for z in lo[0].max(0)..hi[0].min(5) {
-                        for y in lo[1].max(0)..hi[1].min(6) {
-                            for x in lo[2].max(0)..hi[2].min(7) {
-                                brute += (labels[((z * 6 + y) * 7 + x) as usize] == label) as u32;
+        for shift in [1, 2, TILE_SHIFT] {
+            let sums = LabelBoxSums::with_tile_shift(&volume, &[0, 3], shift).unwrap();
+            for (i, &label) in [0u8, 3].iter().enumerate() {
+                for lo in [[-2i64, 1, 0], [0, 0, 0], [3, -4, 5], [4, 5, 6]] {
+                    for size in [1i64, 2, 4, 8] {
+                        let hi = [lo[0] + size, lo[1] + size, lo[2] + size];
+                        let mut brute = 0;
+                        for z in lo[0].max(0)..hi[0].min(5) {
+                            for y in lo[1].max(0)..hi[1].min(6) {
+                                for x in lo[2].max(0)..hi[2].min(7) {
+                                    brute += (labels[((z * 6 + y) * 7 + x) as usize] == label) as u32;
+                                }
                             }
                         }
+                        assert_eq!(sums.count(i, lo, hi), brute, "label {label} lo {lo:?} size {size} shift {shift}");
                     }
-                    assert_eq!(sums.count(i, lo, hi), brute, "label {label} lo {lo:?} size {size}");
                 }
             }
         }
+    }
+
+    #[test]
+    fn counts_match_the_untiled_table_on_mixed_volumes() {
+        // Labels 0..=3 occur; 9 never does; 2 twice (the same table twice).
+        let labels = [0u8, 1, 2, 3, 9, 2];
+        for (n, shape) in
+            [[37, 50, 29], [1, 1, 1], [70, 3, 65], [64, 32, 33], [33, 64, 1], [0, 4, 5]].into_iter().enumerate()
+        {
+            let volume = mixed_volume(shape, n as u64);
+            let reference = ReferenceSums::new(&volume, &labels);
+            for shift in [1, 3, 4, TILE_SHIFT] {
+                let sums = LabelBoxSums::with_tile_shift(&volume, &labels, shift).unwrap();
+                let s = shape.map(|v| v as i64);
+                // Every prefix box, including corners beyond the volume.
+                for z in -1..=s[0] + 1 {
+                    for y in -1..=s[1] + 1 {
+                        for x in -1..=s[2] + 1 {
+                            for i in 0..labels.len() {
+                                assert_eq!(
+                                    sums.count(i, [0; 3], [z, y, x]),
+                                    reference.count(i, [0; 3], [z, y, x]),
+                                    "shape {shape:?} shift {shift} label {} prefix {:?}",
+                                    labels[i],
+                                    [z, y, x]
+                                );
+                            }
+                        }
+                    }
+                }
+                // Random boxes, partly or wholly outside, some empty or inverted.
+                let mut rng = Rng(1000 + n as u64 * 10 + shift as u64);
+                for _ in 0..20_000 {
+                    let lo: [i64; 3] = std::array::from_fn(|a| rng.range(-40, s[a] + 10));
+                    let hi: [i64; 3] = std::array::from_fn(|a| lo[a] + rng.range(-2, s[a] + 40));
+                    let i = rng.below(labels.len() as u64) as usize;
+                    assert_eq!(
+                        sums.count(i, lo, hi),
+                        reference.count(i, lo, hi),
+                        "shape {shape:?} shift {shift} label {} box {lo:?}..{hi:?}",
+                        labels[i]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn constant_tiles_store_no_local_tables() {
+        // Regions aligned to the 32-voxel tiles, and a partial last tile on every axis.
+        let shape = [70, 64, 45];
+        let labels: Vec<u8> = (0..shape.iter().product::<usize>())
+            .map(|i| {
+                let (z, x) = (i / (shape[1] * shape[2]), i % shape[2]);
+                ((z / 32 + 2 * (x / 32)) % 3) as u8
+            })
+            .collect();
+        let volume = Volume::new(shape, labels, [1.0; 3]);
+        let sums = LabelBoxSums::new(&volume, &[0, 1, 2]).unwrap();
+        assert_eq!(sums.mixed_tiles(), 0);
+        let reference = ReferenceSums::new(&volume, &[0, 1, 2]);
+        let voxels = volume.len() as f64;
+        assert!(sums.tables.iter().all(|t| t.locals.is_empty() && t.slabs.iter().all(Vec::is_empty)));
+        // What is left is per tile and per row of tiles (0.13 B/voxel with only 3×2×2 tiles).
+        assert!((sums.bytes() as f64 / voxels) < 0.15, "{} bytes for {voxels} voxels", sums.bytes());
+        assert!(sums.bytes() * 50 < reference.bytes());
+        let mut rng = Rng(7);
+        for _ in 0..5_000 {
+            let lo: [i64; 3] = std::array::from_fn(|a| rng.range(-5, shape[a] as i64));
+            let hi: [i64; 3] = std::array::from_fn(|a| lo[a] + rng.range(0, shape[a] as i64 + 5));
+            let i = rng.below(3) as usize;
+            assert_eq!(sums.count(i, lo, hi), reference.count(i, lo, hi), "box {lo:?}..{hi:?}");
+        }
+        // One label everywhere: every tile is full (the partial ones too), nothing is stored per voxel.
+        let filled = Volume::filled([37, 50, 29], 4, [1.0; 3]);
+        let sums = LabelBoxSums::new(&filled, &[4, 5]).unwrap();
+        assert_eq!(sums.mixed_tiles(), 0);
+        assert_eq!(sums.count(0, [-3, 10, 2], [40, 20, 7]), 37 * 10 * 5);
+        assert_eq!(sums.count(1, [-3, 10, 2], [40, 20, 7]), 0);
+    }
+
+    #[test]
+    fn bad_tile_shifts_are_refused() {
+        let volume = Volume::filled([2, 2, 2], 1, [1.0; 3]);
+        assert!(LabelBoxSums::with_tile_shift(&volume, &[1], 0).is_err());
+        assert!(LabelBoxSums::with_tile_shift(&volume, &[1], 6).is_err());
     }
 }

@@ -123,6 +123,10 @@ impl StencilSource for BoxStencils {
         }
         debug_assert_eq!(CELLS * VALUES_PER_CELL * LEVELS * CHANNELS, out.len());
     }
+
+    fn table_bytes(&self) -> Option<usize> {
+        Some(self.sums.bytes())
+    }
 }
 
 #[cfg(test)]

@@ -85,6 +85,10 @@ pub fn value_index(channel: usize, level: usize, cell: [usize; 3], v: usize) -> 
 /// in the file's order) for a centre inside the volume.
 pub trait StencilSource: Sync + Send {
     fn fill(&self, centre: [usize; 3], out: &mut [f32]);
+    /// Bytes of the tables built for the queries, where the source builds any (box: the label-count tables).
+    fn table_bytes(&self) -> Option<usize> {
+        None
+    }
 }
 
 /// The three output paths of a prefix: `PREFIX_stencils.npy`, `PREFIX_positions.npy`,
