@@ -7,7 +7,7 @@
 //!
 //! A plain table of u32 prefix counts costs 4 bytes per voxel per label (20 B/voxel for five
 //! materials: 26 GB for a 1.3 G-voxel figurine). Instead the volume is cut into tiles of T³
-//! voxels (T = 32) and the prefix count P(z, y, x) of the box [0, z)×[0, y)×[0, x) is split at
+//! voxels (T = 16) and the prefix count P(z, y, x) of the box [0, z)×[0, y)×[0, x) is split at
 //! the tile corner (Z, Y, X) below (z, y, x) into eight disjoint parts, one per subset S of the
 //! axes: the count over Π_{a∈S}[A_a, a) × Π_{a∉S}[0, A_a).
 //!
@@ -19,20 +19,32 @@
 //!   every voxel of the tile that lies in the volume, or none) add their extent on a times
 //!   (d_b·d_c), so only a running count of voxels is kept per tile; the *mixed* tiles' sums are
 //!   kept as one T×T u32 slab per mixed tile (the running sum of the mixed tiles before it).
-//! - S = all axes: the prefix count within the tile, u16 (T³ = 32 768 fits): stored only for
+//! - S = all axes: the prefix count within the tile, u16 (T³ ≤ 32 768 fits): stored only for
 //!   mixed tiles; an empty tile gives 0 and a full tile d_z·d_y·d_x.
 //!
 //! So memory grows with the number of (label, tile) pairs where the label is neither absent nor
-//! filling the tile: 2·T³ + 12·T² bytes each (2.4 B per voxel of such a tile), plus 44 bytes per
-//! tile and label for the corners, the running counts and the S = {a} tables. Each count is
-//! exactly the old table's (`tests::reference` keeps the old one to compare).
+//! filling the tile: 2·T³ + 12·T² bytes each (2.75 B per voxel of such a tile at T = 16), plus
+//! about 0.055 B/voxel per label for the corners, the running counts and the S = {a} tables. Each
+//! count is exactly the former untiled table's (`tests::reference` keeps it to compare).
+//!
+//! Measured (release, `examples/sat_bytes.rs`; the volumes of `make-volumes`, and a 12.5 mm
+//! sphere of 21 M voxels, 300×152×467, with a 0.15 mm shell of random C/M/Y/K/W voxels), bytes
+//! per voxel of the tables, untiled → T = 8 / 16 / 32: sphere5mm9 (5 labels) 20.6 → 6.3 / 8.4 /
+//! 12.6; colorchecker (5) 20.9 → 8.3 / 10.9 / 22.9; stripes (5) 20.7 → 4.9 / 5.2 / 6.2; edge (2)
+//! 8.3 → 2.8 / 3.3 / 4.1; checker (2) 8.3 → 6.3 / 6.5 / 9.6; sphere 12.5 mm (5) 20.2 → 4.0 / 4.3 /
+//! 6.8. T = 16 is the default: T = 32 wastes whole tiles on these small volumes' partial tiles
+//! and mixes twice the voxels along a surface; T = 8 saves little more on the large sphere and
+//! costs 0.25 B/voxel per label even where every tile is constant. A halftoned shell mixes every
+//! label in every surface tile, so the tables are 4–10 B/voxel there, not 1: only volumes with
+//! large constant regions come near the fixed ~0.055 B/voxel per label.
 
 use crate::volume::Volume;
 use crate::{Error, Result};
 use rayon::prelude::*;
 
-/// Default tile edge T = 2^5 = 32: T³ = 32 768 fits the u16 local counts.
-pub const TILE_SHIFT: u32 = 5;
+/// Default tile edge T = 2^4 = 16 (T ≤ 32 keeps T³ within the u16 local counts); measured
+/// against 8 and 32 in the module doc.
+pub const TILE_SHIFT: u32 = 4;
 
 /// `TileEntry::local` of a tile without the label, and of a tile that the label fills.
 const EMPTY: u32 = u32::MAX;
@@ -555,7 +567,7 @@ mod tests {
         let shape = [5, 6, 7];
         let labels: Vec<u8> = (0..210).map(|i| ((i * 7 + i / 3) % 4) as u8).collect();
         let volume = Volume::new(shape, labels.clone(), [1.0; 3]);
-        for shift in [1, 2, TILE_SHIFT] {
+        for shift in [1, 2, 4, 5] {
             let sums = LabelBoxSums::with_tile_shift(&volume, &[0, 3], shift).unwrap();
             for (i, &label) in [0u8, 3].iter().enumerate() {
                 for lo in [[-2i64, 1, 0], [0, 0, 0], [3, -4, 5], [4, 5, 6]] {
@@ -585,7 +597,7 @@ mod tests {
         {
             let volume = mixed_volume(shape, n as u64);
             let reference = ReferenceSums::new(&volume, &labels);
-            for shift in [1, 3, 4, TILE_SHIFT] {
+            for shift in [1, 3, 4, 5] {
                 let sums = LabelBoxSums::with_tile_shift(&volume, &labels, shift).unwrap();
                 let s = shape.map(|v| v as i64);
                 // Every prefix box, including corners beyond the volume.
@@ -623,7 +635,7 @@ mod tests {
 
     #[test]
     fn constant_tiles_store_no_local_tables() {
-        // Regions aligned to the 32-voxel tiles, and a partial last tile on every axis.
+        // Regions aligned to the 16-voxel tiles, and a partial last tile on every axis.
         let shape = [70, 64, 45];
         let labels: Vec<u8> = (0..shape.iter().product::<usize>())
             .map(|i| {
@@ -637,9 +649,9 @@ mod tests {
         let reference = ReferenceSums::new(&volume, &[0, 1, 2]);
         let voxels = volume.len() as f64;
         assert!(sums.tables.iter().all(|t| t.locals.is_empty() && t.slabs.iter().all(Vec::is_empty)));
-        // What is left is per tile and per row of tiles (0.13 B/voxel with only 3×2×2 tiles).
-        assert!((sums.bytes() as f64 / voxels) < 0.15, "{} bytes for {voxels} voxels", sums.bytes());
-        assert!(sums.bytes() * 50 < reference.bytes());
+        // What is left is per tile and per row of tiles (0.32 B/voxel with only 5×4×3 tiles).
+        assert!((sums.bytes() as f64 / voxels) < 0.4, "{} bytes for {voxels} voxels", sums.bytes());
+        assert!(sums.bytes() * 30 < reference.bytes());
         let mut rng = Rng(7);
         for _ in 0..5_000 {
             let lo: [i64; 3] = std::array::from_fn(|a| rng.range(-5, shape[a] as i64));
