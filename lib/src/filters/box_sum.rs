@@ -73,7 +73,7 @@ impl Default for TileEntry {
     }
 }
 
-/// The tables of one label.
+/// The tables of one label as built (then interleaved into `LabelBoxSums`).
 struct LabelTables {
     /// (tz+1)·(ty+1)·(tx+1) entries, z slowest.
     tiles: Vec<TileEntry>,
@@ -87,14 +87,32 @@ struct LabelTables {
     locals: Vec<u16>,
 }
 
+/// All labels' tables, interleaved so that one lookup path serves every label: per tile corner
+/// and per edge-table entry the labels' values lie side by side; the slabs and local counts of
+/// all labels share one pool each (a label's `slab` and `local` values index the pools).
 pub struct LabelBoxSums {
     shape: [usize; 3],
     labels: Vec<u8>,
     shift: u32,
     /// Tiles per axis: ceil(n / T).
     tiles: [usize; 3],
-    tables: Vec<LabelTables>,
+    /// Per tile corner (z slowest), `ENTRY_FIELDS` × labels u32: the fields of `TileEntry`
+    /// (corner, local, full[3], slab[3]), each for all labels in turn.
+    entries: Vec<u32>,
+    /// Per axis a, the S = {a} term, `labels` values per entry (see `LabelTables::edges`).
+    edges: [Vec<u32>; 3],
+    /// Per axis a, the T×T slabs of all labels.
+    slabs: [Vec<u32>; 3],
+    /// T³ local prefix counts per (label, mixed tile).
+    locals: Vec<u16>,
 }
+
+/// u32 fields per label in an interleaved tile entry: corner, local, full[3], slab[3].
+const ENTRY_FIELDS: usize = 8;
+const CORNER: usize = 0;
+const LOCAL: usize = 1;
+const FULL_AT: usize = 2;
+const SLAB_AT: usize = 5;
 
 impl LabelBoxSums {
     /// Builds the tables for each of `labels`.
@@ -112,10 +130,49 @@ impl LabelBoxSums {
             return Err(Error::invalid(format!("tile shift {shift} is outside 1..=5")));
         }
         let t = 1usize << shift;
+        let (t2, t3) = (t * t, t * t * t);
         let tiles: [usize; 3] = std::array::from_fn(|a| volume.shape[a].div_ceil(t));
         let histograms = tile_histograms(volume, shift, tiles);
-        let tables = labels.iter().map(|&label| build_label(volume, label, shift, tiles, &histograms)).collect();
-        Ok(LabelBoxSums { shape: volume.shape, labels: labels.to_vec(), shift, tiles, tables })
+        let n = labels.len();
+        let grid: usize = tiles.iter().map(|v| v + 1).product();
+        let edge_len: [usize; 3] = std::array::from_fn(|a| {
+            let mut dims = tiles.map(|v| v + 1);
+            dims[a] = volume.shape[a] + 1;
+            dims.iter().product()
+        });
+        let mut sums = LabelBoxSums {
+            shape: volume.shape,
+            labels: labels.to_vec(),
+            shift,
+            tiles,
+            entries: vec![0; grid * ENTRY_FIELDS * n],
+            edges: std::array::from_fn(|a| vec![0; edge_len[a] * n]),
+            slabs: Default::default(),
+            locals: Vec::new(),
+        };
+        // One label at a time, moved into the interleaved tables (its own tables dropped after).
+        for (l, &label) in labels.iter().enumerate() {
+            let table = build_label(volume, label, shift, tiles, &histograms);
+            let local_base = (sums.locals.len() / t3) as u32;
+            let slab_base: [u32; 3] = std::array::from_fn(|a| (sums.slabs[a].len() / t2) as u32);
+            for (j, e) in table.tiles.iter().enumerate() {
+                let row = &mut sums.entries[j * ENTRY_FIELDS * n..(j + 1) * ENTRY_FIELDS * n];
+                row[CORNER * n + l] = e.corner;
+                row[LOCAL * n + l] = if e.local == EMPTY || e.local == FULL { e.local } else { local_base + e.local };
+                for a in 0..3 {
+                    row[(FULL_AT + a) * n + l] = e.full[a];
+                    row[(SLAB_AT + a) * n + l] = if e.slab[a] == NO_SLAB { NO_SLAB } else { slab_base[a] + e.slab[a] };
+                }
+            }
+            for a in 0..3 {
+                for (j, &v) in table.edges[a].iter().enumerate() {
+                    sums.edges[a][j * n + l] = v;
+                }
+                sums.slabs[a].extend_from_slice(&table.slabs[a]);
+            }
+            sums.locals.extend_from_slice(&table.locals);
+        }
+        Ok(sums)
     }
 
     pub fn labels(&self) -> &[u8] {
@@ -124,20 +181,13 @@ impl LabelBoxSums {
 
     /// Bytes of the tables (all labels).
     pub fn bytes(&self) -> usize {
-        self.tables
-            .iter()
-            .map(|t| {
-                t.tiles.len() * std::mem::size_of::<TileEntry>()
-                    + t.edges.iter().chain(&t.slabs).map(|v| v.len() * 4).sum::<usize>()
-                    + t.locals.len() * 2
-            })
-            .sum()
+        (self.entries.len() + self.edges.iter().chain(&self.slabs).map(Vec::len).sum::<usize>()) * 4
+            + self.locals.len() * 2
     }
 
     /// Number of (label, tile) pairs with stored local counts (tiles the label neither misses nor fills).
     pub fn mixed_tiles(&self) -> usize {
-        let t3 = 1usize << (3 * self.shift);
-        self.tables.iter().map(|t| t.locals.len() / t3).sum()
+        self.locals.len() >> (3 * self.shift)
     }
 
     /// Number of voxels of the `i`-th label in the box `lo..hi` per axis (z, y, x); the box may
@@ -151,8 +201,7 @@ impl LabelBoxSums {
         if z0 >= z1 || y0 >= y1 || x0 >= x1 {
             return 0;
         }
-        let t = &self.tables[i];
-        let at = |z: usize, y: usize, x: usize| self.prefix(t, [z, y, x]);
+        let at = |z: usize, y: usize, x: usize| self.prefix(i, [z, y, x]);
         // Inclusion–exclusion in wrapping arithmetic: the exact result is non-negative and fits.
         at(z1, y1, x1)
             .wrapping_sub(at(z0, y1, x1))
@@ -164,35 +213,95 @@ impl LabelBoxSums {
             .wrapping_sub(at(z0, y0, x0))
     }
 
-    /// P(p): the label's voxels in [0, p_z)×[0, p_y)×[0, p_x), for p within 0..=shape.
+    /// The counts of every label in the prefix box [0, p_z)×[0, p_y)×[0, p_x) (clipped to the
+    /// volume), into `out` (one per label, in the order of `labels`): one lookup path for all
+    /// labels, which is what the box stencils need at each corner of their cells.
     #[inline]
-    fn prefix(&self, t: &LabelTables, p: [usize; 3]) -> u32 {
+    pub fn prefix_all(&self, p: [i64; 3], out: &mut [u32]) {
+        let n = self.labels.len();
+        assert_eq!(out.len(), n, "one count per label");
+        let p: [usize; 3] = std::array::from_fn(|a| p[a].clamp(0, self.shape[a] as i64) as usize);
         if p[0] == 0 || p[1] == 0 || p[2] == 0 {
-            return 0;
+            out.fill(0);
+            return;
         }
         let (shift, mask) = (self.shift, (1usize << self.shift) - 1);
+        let tile = 1usize << shift;
         let i = p.map(|v| v >> shift);
         let d = p.map(|v| v & mask);
-        let [_, gy, gx] = self.tiles.map(|n| n + 1);
-        let entry = &t.tiles[(i[0] * gy + i[1]) * gx + i[2]];
-        let mut sum = entry.corner;
-        // S = {a}: the edge tables (zero where d_a = 0).
-        sum += t.edges[0][(p[0] * gy + i[1]) * gx + i[2]];
-        sum += t.edges[1][(i[0] * (self.shape[1] + 1) + p[1]) * gx + i[2]];
-        sum += t.edges[2][(i[0] * gy + i[1]) * (self.shape[2] + 1) + p[2]];
+        let [_, gy, gx] = self.tiles.map(|v| v + 1);
+        let e = ((i[0] * gy + i[1]) * gx + i[2]) * ENTRY_FIELDS * n;
+        let entry = &self.entries[e..e + ENTRY_FIELDS * n];
+        let field = |f: usize| &entry[f * n..(f + 1) * n];
+        // S = {} and S = {a}: the corner and the edge tables (zero where d_a = 0).
+        let e0 = ((p[0] * gy + i[1]) * gx + i[2]) * n;
+        let e1 = ((i[0] * (self.shape[1] + 1) + p[1]) * gx + i[2]) * n;
+        let e2 = ((i[0] * gy + i[1]) * (self.shape[2] + 1) + p[2]) * n;
+        let (edge0, edge1, edge2) =
+            (&self.edges[0][e0..e0 + n], &self.edges[1][e1..e1 + n], &self.edges[2][e2..e2 + n]);
+        for (l, o) in out.iter_mut().enumerate() {
+            *o = field(CORNER)[l] + edge0[l] + edge1[l] + edge2[l];
+        }
         // S = the two axes other than a: full tiles' running count and mixed tiles' slab.
-        let tile = 1usize << shift;
         for (a, (b, c)) in [(0, (1, 2)), (1, (0, 2)), (2, (0, 1))] {
             if d[b] > 0 && d[c] > 0 {
-                sum += entry.full[a] * (d[b] * d[c]) as u32;
-                if entry.slab[a] != NO_SLAB {
-                    sum += t.slabs[a][(entry.slab[a] as usize * tile + d[b] - 1) * tile + d[c] - 1];
+                let m = (d[b] * d[c]) as u32;
+                let (full, slab) = (field(FULL_AT + a), field(SLAB_AT + a));
+                let (slabs, at) = (&self.slabs[a], (d[b] - 1) * tile + d[c] - 1);
+                for (l, o) in out.iter_mut().enumerate() {
+                    *o += full[l] * m;
+                    if slab[l] != NO_SLAB {
+                        *o += slabs[((slab[l] as usize) << (2 * shift)) + at];
+                    }
                 }
             }
         }
         // S = all axes: within the tile.
         if d[0] > 0 && d[1] > 0 && d[2] > 0 {
-            sum += local_count(entry.local, &t.locals, shift, d);
+            let volume = (d[0] * d[1] * d[2]) as u32;
+            let at = (((d[0] - 1) << shift | (d[1] - 1)) << shift) | (d[2] - 1);
+            for (&k, o) in field(LOCAL).iter().zip(out.iter_mut()) {
+                *o += match k {
+                    EMPTY => 0,
+                    FULL => volume,
+                    k => self.locals[((k as usize) << (3 * shift)) + at] as u32,
+                };
+            }
+        }
+    }
+
+    /// P(p) of the `l`-th label: its voxels in [0, p_z)×[0, p_y)×[0, p_x), for p within 0..=shape.
+    #[inline]
+    fn prefix(&self, l: usize, p: [usize; 3]) -> u32 {
+        if p[0] == 0 || p[1] == 0 || p[2] == 0 {
+            return 0;
+        }
+        let n = self.labels.len();
+        let (shift, mask) = (self.shift, (1usize << self.shift) - 1);
+        let i = p.map(|v| v >> shift);
+        let d = p.map(|v| v & mask);
+        let [_, gy, gx] = self.tiles.map(|v| v + 1);
+        let entry = &self.entries[((i[0] * gy + i[1]) * gx + i[2]) * ENTRY_FIELDS * n..];
+        let field = |f: usize| entry[f * n + l];
+        let mut sum = field(CORNER);
+        // S = {a}: the edge tables (zero where d_a = 0).
+        sum += self.edges[0][((p[0] * gy + i[1]) * gx + i[2]) * n + l];
+        sum += self.edges[1][((i[0] * (self.shape[1] + 1) + p[1]) * gx + i[2]) * n + l];
+        sum += self.edges[2][((i[0] * gy + i[1]) * (self.shape[2] + 1) + p[2]) * n + l];
+        // S = the two axes other than a: full tiles' running count and mixed tiles' slab.
+        let tile = 1usize << shift;
+        for (a, (b, c)) in [(0, (1, 2)), (1, (0, 2)), (2, (0, 1))] {
+            if d[b] > 0 && d[c] > 0 {
+                sum += field(FULL_AT + a) * (d[b] * d[c]) as u32;
+                let slab = field(SLAB_AT + a);
+                if slab != NO_SLAB {
+                    sum += self.slabs[a][(slab as usize * tile + d[b] - 1) * tile + d[c] - 1];
+                }
+            }
+        }
+        // S = all axes: within the tile.
+        if d[0] > 0 && d[1] > 0 && d[2] > 0 {
+            sum += local_count(field(LOCAL), &self.locals, shift, d);
         }
         sum
     }
@@ -604,7 +713,10 @@ mod tests {
                 for z in -1..=s[0] + 1 {
                     for y in -1..=s[1] + 1 {
                         for x in -1..=s[2] + 1 {
+                            let mut all = vec![0u32; labels.len()];
+                            sums.prefix_all([z, y, x], &mut all);
                             for i in 0..labels.len() {
+                                assert_eq!(all[i], reference.count(i, [0; 3], [z, y, x]), "prefix_all {:?}", [z, y, x]);
                                 assert_eq!(
                                     sums.count(i, [0; 3], [z, y, x]),
                                     reference.count(i, [0; 3], [z, y, x]),
@@ -648,7 +760,7 @@ mod tests {
         assert_eq!(sums.mixed_tiles(), 0);
         let reference = ReferenceSums::new(&volume, &[0, 1, 2]);
         let voxels = volume.len() as f64;
-        assert!(sums.tables.iter().all(|t| t.locals.is_empty() && t.slabs.iter().all(Vec::is_empty)));
+        assert!(sums.locals.is_empty() && sums.slabs.iter().all(Vec::is_empty));
         // What is left is per tile and per row of tiles (0.32 B/voxel with only 5×4×3 tiles).
         assert!((sums.bytes() as f64 / voxels) < 0.4, "{} bytes for {voxels} voxels", sums.bytes());
         assert!(sums.bytes() * 30 < reference.bytes());

@@ -72,9 +72,7 @@ impl StencilSource for BoxStencils {
                             prefix.copy_within(from..from + labels, at);
                         } else {
                             let corner = [clipped[0][cz], clipped[1][cy], clipped[2][cx]];
-                            for (i, p) in prefix[at..at + labels].iter_mut().enumerate() {
-                                *p = self.sums.count(i, [0; 3], corner);
-                            }
+                            self.sums.prefix_all(corner, &mut prefix[at..at + labels]);
                         }
                     }
                 }
