@@ -37,6 +37,16 @@
 //! costs 0.25 B/voxel per label even where every tile is constant. A halftoned shell mixes every
 //! label in every surface tile, so the tables are 4–10 B/voxel there, not 1: only volumes with
 //! large constant regions come near the fixed ~0.055 B/voxel per label.
+//!
+//! Speed: a prefix count takes up to eight reads (corner, three edges, three slabs, one local
+//! count) where the untiled table took one, so the labels' tables are interleaved: a tile
+//! corner's entry and an edge-table entry hold every label's value side by side, and
+//! `prefix_all` finds all labels' counts at one corner through one lookup path (the slabs and
+//! local counts stay per (label, mixed tile), in one pool each, so the bytes are the same).
+//! `query-stencils --source box` on sphere5mm9 (38 744 positions, 2 threads on a shared 2-core
+//! machine, run alternately with the untiled build of `main`): untiled 13.5 / 11.8 / 13.9 s,
+//! tiled 13.4 / 11.2 / 11.3 s, byte-identical stencils; with one `count` per label and corner
+//! it had been 36–38 s against 15.8–17.9 s.
 
 use crate::volume::Volume;
 use crate::{Error, Result};
