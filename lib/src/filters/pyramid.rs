@@ -230,18 +230,47 @@ pub fn build_pyramid(
     })
 }
 
-/// Box means of one level from the exact label counts.
+/// Box means of one level from the exact label counts. Along a row the boxes' x faces are the
+/// clipped coordinates 0..=nx, so each row takes every label's prefix counts at its four (z, y)
+/// corner lines once per x (`prefix_all`) and each box's counts by inclusion–exclusion from them.
 fn accumulate_box_level(volume: &Volume, sums: &LabelBoxSums, basis: &Basis, k: usize, outputs: &mut [[f64; OUTPUTS]]) {
-    let [_, ny, nx] = volume.shape;
+    let [nz, ny, nx] = volume.shape;
     let half = (k / 2) as i64;
     let inv_volume = 1.0 / (k as f64).powi(3);
+    let labels = sums.labels().len();
+    let clip = |v: i64, n: usize| v.clamp(0, n as i64);
     outputs.par_chunks_mut(nx).enumerate().for_each(|(row, out)| {
         let (z, y) = ((row / ny) as i64, (row % ny) as i64);
+        let (z0, z1) = (clip(z - half, nz), clip(z - half + k as i64, nz));
+        let (y0, y1) = (clip(y - half, ny), clip(y - half + k as i64, ny));
+        // lines[(2·zi + yi)·(nx + 1) + x][label]: prefix counts at ([z0, z1][zi], [y0, y1][yi], x).
+        let mut lines = vec![0u32; 4 * (nx + 1) * labels];
+        for (line, (zc, yc)) in [(z0, y0), (z0, y1), (z1, y0), (z1, y1)].into_iter().enumerate() {
+            for x in 0..=nx {
+                let at = (line * (nx + 1) + x) * labels;
+                sums.prefix_all([zc, yc, x as i64], &mut lines[at..at + labels]);
+            }
+        }
+        let at = |line: usize, x: i64| (line * (nx + 1) + x as usize) * labels;
+        let mut counts = vec![0u32; labels];
         for (x, o) in out.iter_mut().enumerate() {
-            let lo = [z - half, y - half, x as i64 - half];
-            let hi = [lo[0] + k as i64, lo[1] + k as i64, lo[2] + k as i64];
-            for (f, w) in basis.weights.iter().enumerate() {
-                let fraction = sums.count(f, lo, hi) as f64 * inv_volume;
+            let (x0, x1) = (clip(x as i64 - half, nx), clip(x as i64 - half + k as i64, nx));
+            let (c000, c001, c010, c011) = (at(0, x0), at(0, x1), at(1, x0), at(1, x1));
+            let (c100, c101, c110, c111) = (at(2, x0), at(2, x1), at(3, x0), at(3, x1));
+            for (i, n) in counts.iter_mut().enumerate() {
+                // Inclusion–exclusion in wrapping arithmetic: the exact count fits (0 for a box
+                // outside the volume, where the clipped faces coincide).
+                *n = lines[c111 + i]
+                    .wrapping_sub(lines[c011 + i])
+                    .wrapping_sub(lines[c101 + i])
+                    .wrapping_sub(lines[c110 + i])
+                    .wrapping_add(lines[c001 + i])
+                    .wrapping_add(lines[c010 + i])
+                    .wrapping_add(lines[c100 + i])
+                    .wrapping_sub(lines[c000 + i]);
+            }
+            for (&n, w) in counts.iter().zip(&basis.weights) {
+                let fraction = n as f64 * inv_volume;
                 for (acc, wo) in o.iter_mut().zip(w) {
                     *acc += wo * fraction;
                 }
