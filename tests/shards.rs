@@ -212,6 +212,31 @@ fn config_a_in_three_merged_shards_is_the_unsharded_run_byte_for_byte() {
     run_ok(MERGE, &args);
     assert!(std::fs::read(&merged).unwrap() == std::fs::read(&whole_out).unwrap(), "the merged appearance differs");
 
+    // rpnn-predict --shard i/3 on the unsharded stencils: the same rows, from a file and a stream.
+    let whole_appearance = printvol::io::npy::read_array::<f32>(&whole_out).unwrap();
+    let stencil_bytes = std::fs::read(file(&whole, "stencils")).unwrap();
+    for i in 0..3 {
+        let shard = format!("{i}/3");
+        let rows = shard.parse::<printvol::io::shard::Shard>().unwrap().range(total);
+        let out = dir.path().join(format!("p{i}.npy"));
+        let (m, w, o) = (model.to_str().unwrap(), whole.to_str().unwrap(), out.to_str().unwrap());
+        run_ok(PREDICT, &["--model", m, "--stencils", w, "--shard", &shard, "--quiet", "-o", o]);
+        let got = printvol::io::npy::read_array::<f32>(&out).unwrap();
+        assert!(got.data == whole_appearance.data[rows.start * 3..rows.end * 3], "rpnn-predict --shard {shard}");
+        use std::io::Write;
+        let mut child = std::process::Command::new(PREDICT)
+            .args(["--model", m, "--stencils", "-", "--shard", &shard, "--quiet", "-o", o])
+            .stdin(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let _ = child.stdin.take().unwrap().write_all(&stencil_bytes);
+        let res = child.wait_with_output().unwrap();
+        assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+        let streamed = printvol::io::npy::read_array::<f32>(&out).unwrap();
+        assert!(streamed.data == got.data, "rpnn-predict --stencils - --shard {shard}");
+    }
+
     // A part of another dtype (int32 positions, also 3 columns) is refused, naming the file, and
     // nothing is written.
     let bad = dir.path().join("bad.npy");

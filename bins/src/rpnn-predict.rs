@@ -6,7 +6,7 @@ use printvol::materials::CHANNELS;
 use printvol::rpnn::{self, M34, ModelConfig, Precision};
 use printvol::stencil::{StencilReader, VALUES_PER_VOXEL};
 use printvol::{Error, Result, io::npy};
-use printvol_bins::{QuietArg, SeedArg};
+use printvol_bins::{QuietArg, SeedArg, ShardArg};
 use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -43,6 +43,11 @@ struct Args {
     /// CPU has no AMX).
     #[arg(long, default_value = "f32", value_parser = ["f32", "bf16"])]
     precision: String,
+
+    /// Only the rows Shard::range(N) of the stencils (a file's or a stream's): the output holds
+    /// those rows; merge-shards --kind plain joins the n outputs.
+    #[command(flatten)]
+    shard: ShardArg,
 
     #[command(flatten)]
     quiet: QuietArg,
@@ -121,6 +126,16 @@ fn predict(args: &Args) -> Result<()> {
     {
         return Err(Error::format(dir, "the output folder does not exist"));
     }
+    if let Some(shard) = args.shard.shard {
+        let range = shard.range(reader.len());
+        if range.is_empty() {
+            return Err(Error::setting(
+                "shard",
+                format!("{shard}: no rows ({} stencils in {} shards)", reader.len(), shard.count),
+            ));
+        }
+        reader.restrict(range)?;
+    }
     let n = reader.len();
     printvol::limits::check_allocation(
         &format!("the appearance of {n} voxels"),
@@ -150,7 +165,7 @@ fn predict(args: &Args) -> Result<()> {
     log.event(
         "predict",
         json!({"model": model_dir, "name": config.name, "trained": config.trained, "stencils": reader.path(), "n": n,
-               "evaluations": n * CHANNELS, "precision": precision.name(), "seconds": seconds, "network_s": network_s,
+               "evaluations": n * CHANNELS, "precision": precision.name(), "shard": args.shard.shard.map(|s| s.to_string()), "seconds": seconds, "network_s": network_s,
                "evaluations_per_s": (n * CHANNELS) as f64 / network_s.max(1e-9), "threads": rayon::current_num_threads(),
                "output": output}),
     );

@@ -17,6 +17,9 @@ pub struct StencilReader {
     voxels: usize,
     done: usize,
     bytes: Vec<u8>,
+    /// Whether data may follow the voxels read (after [`Self::restrict`]): then the end is not
+    /// checked for extra bytes.
+    trailing: bool,
 }
 
 /// Name of standard input in errors and logs.
@@ -61,7 +64,7 @@ impl StencilReader {
                 format!("{} positions for {n} stencils in {}", positions.len(), path.display()),
             ));
         }
-        Ok(StencilReader { path, reader, voxels: n, done: 0, bytes: Vec::new() })
+        Ok(StencilReader { path, reader, voxels: n, done: 0, bytes: Vec::new(), trailing: false })
     }
 
     /// Reads a stencils `.npy` from a stream, in the order query-stencils wrote it (there are no
@@ -69,7 +72,7 @@ impl StencilReader {
     pub fn from_stream(name: &str, stream: Box<dyn Read + Send>) -> Result<Self> {
         let path = PathBuf::from(name);
         let (reader, n, _) = Self::header(&path, Box::new(BufReader::with_capacity(1 << 22, stream)))?;
-        Ok(StencilReader { path, reader, voxels: n, done: 0, bytes: Vec::new() })
+        Ok(StencilReader { path, reader, voxels: n, done: 0, bytes: Vec::new(), trailing: false })
     }
 
     /// Standard input, for `--stencils -`.
@@ -155,11 +158,36 @@ impl StencilReader {
         &self.path
     }
 
+    /// Keeps only the voxels `range` of the remaining ones: skips (reads past) those before it, and
+    /// ends after it, as if the stencils held those voxels alone (`rpnn-predict --shard`).
+    pub fn restrict(&mut self, range: std::ops::Range<usize>) -> Result<()> {
+        let remaining = self.voxels - self.done;
+        if range.start > range.end || range.end > remaining {
+            return Err(Error::invalid(format!("{}: voxels {range:?} of {remaining}", self.path.display())));
+        }
+        let skip = (range.start * VALUES_PER_VOXEL * 4) as u64;
+        let copied = std::io::copy(&mut (&mut self.reader).take(skip), &mut std::io::sink())
+            .map_err(|e| Error::io(&self.path, e))?;
+        if copied != skip {
+            return Err(Error::format(
+                &self.path,
+                format!("cut short: the header promises {} voxels' stencils", self.voxels),
+            ));
+        }
+        self.done = 0;
+        self.voxels = range.len();
+        self.trailing = true;
+        Ok(())
+    }
+
     /// Reads the next up to `voxels` voxels' stencils into `out` (resized to voxels ×
     /// [`VALUES_PER_VOXEL`]); returns how many were read (0 at the end). At the end, a stream must
     /// end too: a byte after the last stencil is an error.
     pub fn read_block(&mut self, voxels: usize, out: &mut Vec<f32>) -> Result<usize> {
         let count = voxels.min(self.voxels - self.done);
+        if count == 0 && self.trailing {
+            return Ok(0);
+        }
         if count == 0 {
             let mut extra = [0u8; 1];
             return match self.reader.read(&mut extra) {
