@@ -47,7 +47,8 @@ ifneq ($(filter-out local slurm,$(SCHEDULER))$(words $(SCHEDULER)),1)
   $(error SCHEDULER=$(SCHEDULER): give SCHEDULER=local (this machine, the default) or SCHEDULER=slurm)
 endif
 SHARDED_CONFIGS := a b b-tuned d
-shard-files = $(foreach i,$(shell seq 0 $$(( $(SHARDS) - 1 ))),$(OUT)/config-$(1)/shards/$(i)-of-$(SHARDS).npy)
+SHARD_INDICES := $(shell seq 0 $$(( $(SHARDS) - 1 )))
+shard-files = $(foreach i,$(SHARD_INDICES),$(OUT)/config-$(1)/shards/$(i)-of-$(SHARDS).npy)
 # Where and how the SLURM jobs run (README "Large prints"): partition, time limit per job, CPUs and
 # memory per job, at most this many array tasks at once, more sbatch flags.
 SLURM_PARTITION ?=

@@ -74,7 +74,7 @@ fn tile_generator(spec: &str) -> printvol::Result<(String, Generator)> {
     let options = printvol::generate::TileOptions { size_mm: [x, y, z], ..Default::default() };
     let generator = Generator::Tile(options);
     let name = format!("tile{}", spec.trim().replace(' ', ""));
-    if !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '.' || c == 'x') {
+    if !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '.') {
         return Err(bad());
     }
     Ok((name, generator))

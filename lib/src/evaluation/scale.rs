@@ -76,14 +76,11 @@ pub fn volume_cost(out_dir: &Path, volume: &str, voxels: u64, configs: &[&str]) 
     let mut stages = Vec::new();
     let foundation_log = dir.join("stages.jsonl");
     if foundation_log.exists() {
-        let records = read_stages(&foundation_log)?;
-        let mut names: Vec<&str> = records.iter().map(|r| r.stage.as_str()).collect();
-        names.dedup();
-        let mut seen = std::collections::BTreeSet::new();
-        for name in names {
-            if seen.insert(name) {
-                let last = records.iter().rev().find(|r| r.stage == name).expect("the name came from the records");
-                stages.push(cost(name.to_string(), last));
+        // Each name once, in the order it first ran, with its latest record.
+        for r in read_stages(&foundation_log)? {
+            match stages.iter_mut().find(|s: &&mut StageCost| s.stage == r.stage) {
+                Some(s) => *s = cost(r.stage.clone(), &r),
+                None => stages.push(cost(r.stage.clone(), &r)),
             }
         }
     }
@@ -152,6 +149,11 @@ fn file_size(path: &Path) -> u64 {
     std::fs::metadata(path).map(|m| m.len()).unwrap_or(0)
 }
 
+/// `us` over the reference's time per surface voxel, "—" where the reference has no such stage.
+fn ratio(us: f64, reference_us: Option<f64>) -> String {
+    reference_us.map_or("—".to_string(), |r| format!("{:.2}×", us / r.max(1e-12)))
+}
+
 /// The markdown table of `volume`'s stages and configs, each with its time per surface voxel
 /// relative to the same stage of `reference` (where it ran there).
 pub fn markdown(volume: &VolumeCost, reference: &VolumeCost) -> String {
@@ -169,9 +171,10 @@ pub fn markdown(volume: &VolumeCost, reference: &VolumeCost) -> String {
         reference.volume
     );
     for s in &volume.stages {
-        let ratio = reference.stages.iter().find(|r| r.stage == s.stage).map_or("—".to_string(), |r| {
-            format!("{:.2}×", s.us_per_surface_voxel / r.us_per_surface_voxel.max(1e-12))
-        });
+        let ratio = ratio(
+            s.us_per_surface_voxel,
+            reference.stages.iter().find(|r| r.stage == s.stage).map(|r| r.us_per_surface_voxel),
+        );
         text += &format!(
             "| {} | {:.1} | {} | {} | {} | {:.1} | {ratio} |\n",
             s.stage,
@@ -187,9 +190,10 @@ pub fn markdown(volume: &VolumeCost, reference: &VolumeCost) -> String {
         reference.volume
     );
     for c in &volume.configs {
-        let ratio = reference.configs.iter().find(|r| r.config == c.config).map_or("—".to_string(), |r| {
-            format!("{:.2}×", c.us_per_surface_voxel / r.us_per_surface_voxel.max(1e-12))
-        });
+        let ratio = ratio(
+            c.us_per_surface_voxel,
+            reference.configs.iter().find(|r| r.config == c.config).map(|r| r.us_per_surface_voxel),
+        );
         text += &format!(
             "| {} | {:.1} | {} | {:.1} | {ratio} |\n",
             c.config,

@@ -223,44 +223,6 @@ impl LabelBoxSums {
             .wrapping_sub(at(z0, y0, x0))
     }
 
-    /// The counts of every label in the box `lo..hi` (as `count`), into `out` (one per label):
-    /// the eight corners through `prefix_all`.
-    pub fn count_all(&self, lo: [i64; 3], hi: [i64; 3], out: &mut [u32]) {
-        let n = self.labels.len();
-        assert_eq!(out.len(), n, "one count per label");
-        let clip = |a: usize, v: i64| v.clamp(0, self.shape[a] as i64);
-        let (z0, z1) = (clip(0, lo[0]), clip(0, hi[0]));
-        let (y0, y1) = (clip(1, lo[1]), clip(1, hi[1]));
-        let (x0, x1) = (clip(2, lo[2]), clip(2, hi[2]));
-        if z0 >= z1 || y0 >= y1 || x0 >= x1 {
-            out.fill(0);
-            return;
-        }
-        let (mut stack, mut heap) = ([0u32; 64], Vec::new());
-        let corner = if n <= stack.len() {
-            &mut stack[..n]
-        } else {
-            heap.resize(n, 0);
-            &mut heap[..]
-        };
-        self.prefix_all([z1, y1, x1], out);
-        // Inclusion–exclusion in wrapping arithmetic: the exact result is non-negative and fits.
-        for (p, add) in [
-            ([z0, y1, x1], false),
-            ([z1, y0, x1], false),
-            ([z1, y1, x0], false),
-            ([z0, y0, x1], true),
-            ([z0, y1, x0], true),
-            ([z1, y0, x0], true),
-            ([z0, y0, x0], false),
-        ] {
-            self.prefix_all(p, corner);
-            for (o, &c) in out.iter_mut().zip(corner.iter()) {
-                *o = if add { o.wrapping_add(c) } else { o.wrapping_sub(c) };
-            }
-        }
-    }
-
     /// The counts of every label in the prefix box [0, p_z)×[0, p_y)×[0, p_x) (clipped to the
     /// volume), into `out` (one per label, in the order of `labels`): one lookup path for all
     /// labels, which is what the box stencils need at each corner of their cells.
@@ -781,10 +743,6 @@ mod tests {
                 for _ in 0..20_000 {
                     let lo: [i64; 3] = std::array::from_fn(|a| rng.range(-40, s[a] + 10));
                     let hi: [i64; 3] = std::array::from_fn(|a| lo[a] + rng.range(-2, s[a] + 40));
-                    let mut all = vec![0u32; labels.len()];
-                    sums.count_all(lo, hi, &mut all);
-                    let want: Vec<u32> = (0..labels.len()).map(|i| reference.count(i, lo, hi)).collect();
-                    assert_eq!(all, want, "count_all shape {shape:?} shift {shift} box {lo:?}..{hi:?}");
                     let i = rng.below(labels.len() as u64) as usize;
                     assert_eq!(
                         sums.count(i, lo, hi),
