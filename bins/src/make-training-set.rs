@@ -88,13 +88,7 @@ fn main() -> std::process::ExitCode {
         let indices = match args.shard.shard {
             None => args.first..args.first + args.count,
             Some(shard) => {
-                let range = shard.range(args.count as usize);
-                if range.is_empty() {
-                    return Err(Error::setting(
-                        "shard",
-                        format!("{shard}: no volumes ({} volumes in {} shards)", args.count, shard.count),
-                    ));
-                }
+                let range = shard.nonempty_range(args.count as usize, "volumes", "volumes")?;
                 args.first + range.start as u64..args.first + range.end as u64
             }
         };

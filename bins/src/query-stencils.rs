@@ -117,14 +117,7 @@ fn run(args: &Args) -> Result<()> {
     let mut positions = stencil::read_positions(&args.positions, volume.shape)?;
     let total = positions.len();
     if let Some(shard) = args.shard.shard {
-        let range = shard.range(total);
-        if range.is_empty() {
-            return Err(Error::setting(
-                "shard",
-                format!("{shard}: no rows ({total} positions in {} shards)", shard.count),
-            ));
-        }
-        positions = positions[range].to_vec();
+        positions = positions[shard.nonempty_range(total, "rows", "positions")?].to_vec();
     }
     let start = Instant::now();
     let source: Box<dyn StencilSource> = match args.source {

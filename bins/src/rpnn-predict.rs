@@ -127,13 +127,7 @@ fn predict(args: &Args) -> Result<()> {
         return Err(Error::format(dir, "the output folder does not exist"));
     }
     if let Some(shard) = args.shard.shard {
-        let range = shard.range(reader.len());
-        if range.is_empty() {
-            return Err(Error::setting(
-                "shard",
-                format!("{shard}: no rows ({} stencils in {} shards)", reader.len(), shard.count),
-            ));
-        }
+        let range = shard.nonempty_range(reader.len(), "rows", "stencils")?;
         reader.restrict(range)?;
     }
     let n = reader.len();

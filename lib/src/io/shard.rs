@@ -47,6 +47,21 @@ impl Shard {
     }
 }
 
+impl Shard {
+    /// [`Self::range`], refused where it is empty (more shards than rows): the error says
+    /// "i/n: no `unit` (`total` `items` in n shards)", e.g. "no rows (5 positions in 8 shards)".
+    pub fn nonempty_range(&self, total: usize, unit: &str, items: &str) -> Result<Range<usize>> {
+        let range = self.range(total);
+        if range.is_empty() {
+            return Err(Error::setting(
+                "shard",
+                format!("{self}: no {unit} ({total} {items} in {} shards)", self.count),
+            ));
+        }
+        Ok(range)
+    }
+}
+
 impl fmt::Display for Shard {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{}/{}", self.index, self.count)
@@ -183,5 +198,8 @@ mod tests {
         assert_eq!(Shard::new(0, 3).unwrap().range(10), 0..4);
         assert_eq!(Shard::new(1, 3).unwrap().range(10), 4..7);
         assert_eq!(Shard::new(2, 3).unwrap().range(10), 7..10);
+        assert_eq!(Shard::new(2, 3).unwrap().nonempty_range(10, "rows", "positions").unwrap(), 7..10);
+        let err = Shard::new(5, 8).unwrap().nonempty_range(5, "rows", "positions").unwrap_err().to_string();
+        assert!(err.contains("5/8: no rows (5 positions in 8 shards)"), "{err}");
     }
 }
