@@ -13,18 +13,27 @@ RPNN_MODEL_REPNET ?= data/models/m34-repnet
 # about 5x faster; held-out error unchanged, README). Recorded in settings.txt unless f32.
 RPNN_PRECISION ?= f32
 RPNN_PRECISION_SETTING := $(if $(filter-out f32,$(RPNN_PRECISION)), precision=$(RPNN_PRECISION))
-# The representation network of Config C: Table 5.8 for the complex sphere, Table 5.6 for the slabs.
-REPNET_CONFIG ?= data/configs/repnet/$(if $(filter sphere5mm9,$(VOLUME)),table-5.8,table-5.6).json
-# Training samples per channel: a budget in samples, so that the same seed gives the same networks
-# on any machine and at any load (REPNET_TIME_BUDGET=S adds a limit in seconds, which does not).
-# The thesis trained 15 epochs (slabs, 35 for colorchecker) and 100 (sphere) on a GPU; an epoch of
-# ours is 7–25 M samples, hours on 2 cores. The counts take about as long as the former budgets in
-# seconds on this 2-core machine (docs/repnet.md): slabs 19,100 samples/s (Table 5.6 network,
-# --surface region, edge) × 120 s ≈ 2.3 M, the sphere 6,700 samples/s (Table 5.8) × 300 s ≈ 2.0 M;
-# draft about 5 s.
-REPNET_SAMPLES_full  := $(if $(filter sphere5mm9,$(VOLUME)),2000000,2300000)
-REPNET_SAMPLES_draft := $(if $(filter sphere5mm9,$(VOLUME)),32768,100000)
-REPNET_SAMPLES ?= $(REPNET_SAMPLES_$(QUALITY))
+# Config C's representation (issue 14): `grid`, a prefiltered multiresolution feature grid with a
+# small decoder, one model for the three colour channels (data/configs/repnet/grid.json), or `mlp`,
+# the thesis's networks, one per channel: Table 5.8 for the complex sphere, Table 5.6 for the slabs.
+REPRESENTATION ?= grid
+REPNET_CONFIG_grid := data/configs/repnet/grid.json
+REPNET_CONFIG_mlp  := data/configs/repnet/$(if $(filter sphere5mm9,$(VOLUME)),table-5.8,table-5.6).json
+REPNET_CONFIG ?= $(REPNET_CONFIG_$(REPRESENTATION))
+# Training samples (per channel for mlp, for all three for grid): a budget in samples, so that the
+# same seed gives the same networks on any machine and at any load (REPNET_TIME_BUDGET=S adds a
+# limit in seconds, which does not). The thesis trained 15 epochs (slabs, 35 for colorchecker) and
+# 100 (sphere) on a GPU; an epoch of ours is 7–25 M samples, hours on 2 cores. The mlp counts take
+# about as long as the former budgets in seconds on this 2-core machine (docs/repnet.md): slabs
+# 19,100 samples/s (Table 5.6 network, --surface region, edge) × 120 s ≈ 2.3 M, the sphere 6,700
+# samples/s (Table 5.8) × 300 s ≈ 2.0 M; draft about 5 s. The grid's: docs/repnet.md, section 5.
+REPNET_SAMPLES_mlp_full   := $(if $(filter sphere5mm9,$(VOLUME)),2000000,2300000)
+REPNET_SAMPLES_mlp_draft  := $(if $(filter sphere5mm9,$(VOLUME)),32768,100000)
+REPNET_SAMPLES_grid_full  := 20000000
+REPNET_SAMPLES_grid_draft := 500000
+REPNET_SAMPLES ?= $(REPNET_SAMPLES_$(REPRESENTATION)_$(QUALITY))
+# The grid trains with bandwidth-matched counts per level (docs/repnet.md, section 2).
+REPNET_SAMPLING_grid := --bandwidth-sampling
 REPNET_TIME_BUDGET ?=
 
 # A stage's record goes to its config's stages.jsonl, or, for a shard's target, to the shard's own
@@ -82,7 +91,7 @@ $(RPNN_MODEL)/weights.safetensors:
 # edited network config reruns them too.
 CONFIG_SETTINGS_a = quality=$(QUALITY) volume=$(VOLUME_FILE) rpnn_model=$(RPNN_MODEL)$(RPNN_PRECISION_SETTING)
 CONFIG_SETTINGS_b = $(CONFIG_SETTINGS_a)
-CONFIG_SETTINGS_c = $(CONFIG_SETTINGS_a) repnet_config=$(REPNET_CONFIG) repnet_samples=$(REPNET_SAMPLES)$(if $(REPNET_TIME_BUDGET), repnet_time_budget=$(REPNET_TIME_BUDGET))
+CONFIG_SETTINGS_c = $(CONFIG_SETTINGS_a) representation=$(REPRESENTATION) repnet_config=$(REPNET_CONFIG) repnet_samples=$(REPNET_SAMPLES)$(if $(REPNET_TIME_BUDGET), repnet_time_budget=$(REPNET_TIME_BUDGET))
 CONFIG_SETTINGS_d = quality=$(QUALITY) volume=$(VOLUME_FILE) spp=$(SPP)
 CONFIG_SETTINGS_b-tuned = quality=$(QUALITY) volume=$(VOLUME_FILE) rpnn_model=$(RPNN_MODEL_GAUSS)$(RPNN_PRECISION_SETTING)
 CONFIG_SETTINGS_c-tuned = quality=$(QUALITY) volume=$(VOLUME_FILE) rpnn_model=$(RPNN_MODEL_REPNET)$(RPNN_PRECISION_SETTING)
@@ -144,13 +153,15 @@ endif
 endef
 $(foreach x,$(SHARDED_CONFIGS),$(eval $(call config-rules,$(x))))
 
+# $(call train-representation,STAGE NAME,CHANNEL,MODEL DIR): one train-repnet run of Config C.
+train-representation = $(STAGE) $(1) -- $(BIN)/train-repnet volume --pyramid $(OUT)/pyramid-gauss.npy --channel $(2) --config $(REPNET_CONFIG) --surface $(OUT)/positions.npy $(REPNET_SAMPLING_$(REPRESENTATION)) --samples $(REPNET_SAMPLES)$(if $(REPNET_TIME_BUDGET), --time-budget $(REPNET_TIME_BUDGET)) --eval-every 60 --eval-cells 8192 --quiet -o $(3)
+
 # Config C also measures thesis Table 5.9 (eval-* stages, not counted in its time): the representation
 # networks' stencils against the Gaussian pyramid's at every cell, representation.json (metrics).
 $(OUT)/config-c/appearance.npy: $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyramid-gauss.npy | build rpnn-model-present
 	@mkdir -p $(@D) && rm -f $(@D)/stages.jsonl
-	for c in 0 1 2; do \
-	  $(STAGE) repnet-$$c -- $(BIN)/train-repnet volume --pyramid $(OUT)/pyramid-gauss.npy --channel $$c --config $(REPNET_CONFIG) --surface $(OUT)/positions.npy --samples $(REPNET_SAMPLES)$(if $(REPNET_TIME_BUDGET), --time-budget $(REPNET_TIME_BUDGET)) --eval-every 60 --eval-cells 8192 --quiet -o $(@D)/repnet/$$c || exit 1; \
-	done
+	rm -rf $(@D)/repnet
+	$(if $(filter grid,$(REPRESENTATION)),$(call train-representation,repnet,all,$(@D)/repnet),for c in 0 1 2; do $(call train-representation,repnet-$$c,$$c,$(@D)/repnet/$$c) || exit 1; done)
 	$(STAGE) stencils -- $(BIN)/query-stencils --source repnet --model $(@D)/repnet --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --quiet -o $(@D)/repnet-stencils
 	$(STAGE) eval-stencils-gauss -- $(BIN)/query-stencils --source gauss --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --pyramid $(OUT)/pyramid-gauss.npy --quiet -o $(@D)/gauss
 	$(STAGE) eval-representation -- $(BIN)/metrics --reference $(@D)/gauss_stencils.npy --prediction $(@D)/repnet-stencils_stencils.npy --json $(@D)/representation.json --quiet > /dev/null

@@ -391,7 +391,7 @@ fn bad_input_fails_cleanly() {
         Some(&out),
     );
     let flat = tmp.path().join("flat.npy");
-    write_array(&flat, &[3, 2, 2, 2], &vec![0.0f32; 24]).unwrap();
+    write_array(&flat, &[3, 2, 2, 2], &[0.0f32; 24]).unwrap();
     assert_fails_cleanly(
         EXE,
         &["volume", "--pyramid", s(&flat), "--channel", "0", "--config", s(&cfg3), "-o", s(&out)],
@@ -618,4 +618,165 @@ fn sample_budget_is_reproducible_and_time_budget_logs_samples() {
         let o = run_tool(EXE, &["image", "--image", s(&png), "--config", s(&config), "--samples", bad, "-o", s(&out)]);
         assert!(!o.status.success() && !out.exists(), "--samples {bad} was accepted");
     }
+}
+
+/// A small `grid` config: 3 levels of 4 features, a 2 × 16 decoder.
+fn tiny_grid_config(dir: &Path, outputs: usize, extra_encoding: &str) -> PathBuf {
+    let path = dir.join(format!("grid-{outputs}.json"));
+    let text = format!(
+        r#"{{"representation": "grid",
+            "encoding": {{"levels": 3, "features_per_level": 4{extra_encoding}}},
+            "network": {{"hidden_layers": 2, "width": 16, "output_dimensions": {outputs}}},
+            "optimiser": {{"learning_rate": 0.02, "batch_size": 64}}}}"#
+    );
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// The grid representation learns every level of a pyramid, saves and loads, answers queries as
+/// render does, trains the same weights from the same seed and sample budget on any thread count,
+/// and reports its size.
+#[test]
+fn grid_representation_trains_queries_and_is_reproducible() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (pyr, data) = tiny_pyramid(tmp.path());
+    let config = tiny_grid_config(tmp.path(), 6, "");
+    let train = |name: &str, threads: &str| {
+        let out = tmp.path().join(name);
+        let args = [
+            "volume",
+            "--pyramid",
+            s(&pyr),
+            "--channel",
+            "all",
+            "--config",
+            s(&config),
+            "--samples",
+            "120000",
+            "--eval-every",
+            "0",
+            "--seed",
+            "4",
+            "--quiet",
+            "-o",
+            s(&out),
+        ];
+        let o = std::process::Command::new(EXE).args(args).env("RAYON_NUM_THREADS", threads).output().unwrap();
+        assert!(o.status.success(), "{args:?} failed:\n{}", String::from_utf8_lossy(&o.stderr));
+        out
+    };
+    let out = train("grid", "2");
+    let again = train("grid-1-thread", "1");
+    assert!(
+        std::fs::read(out.join("weights.safetensors")).unwrap()
+            == std::fs::read(again.join("weights.safetensors")).unwrap(),
+        "same seed and sample budget, different weights (2 threads vs 1)"
+    );
+    let cfg: Value = serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["representation"], "grid");
+    assert_eq!(cfg["config"]["encoding"]["levels"], 3);
+    // Every level of every channel within 5 % of the channel's maximum (normalised RMSE).
+    let (levels, cells) = (3, 120);
+    let mut positions = Vec::new();
+    for z in 0..4 {
+        for y in 0..5 {
+            for x in 0..6 {
+                positions.extend([z, y, x]);
+            }
+        }
+    }
+    let p = tmp.path().join("p.npy");
+    write_array(&p, &[cells, 3], &positions).unwrap();
+    for level in 0..levels {
+        let q = tmp.path().join(format!("q{level}.npy"));
+        run_ok(EXE, &["query", "--model", s(&out), "--positions", s(&p), "--level", &level.to_string(), "-o", s(&q)]);
+        let got = read_array::<f32>(&q).unwrap();
+        assert_eq!(got.shape, vec![cells, 6]);
+        for channel in 0..3 {
+            for output in 0..2 {
+                let truth: Vec<f32> =
+                    (0..cells).map(|i| data[((channel * levels + level) * cells + i) * 2 + output]).collect();
+                let max = truth.iter().fold(0.0f32, |m, &v| m.max(v));
+                if max == 0.0 {
+                    continue;
+                }
+                let se: f64 =
+                    (0..cells).map(|i| ((got.data[i * 6 + 2 * channel + output] - truth[i]) as f64).powi(2)).sum();
+                let nrmse = (se / cells as f64).sqrt() / max as f64;
+                assert!(nrmse < 0.05, "level {level}, channel {channel}, output {output}: nRMSE {nrmse}");
+            }
+        }
+        let r = tmp.path().join(format!("r{level}.npy"));
+        run_ok(EXE, &["render", "--model", s(&out), "--level", &level.to_string(), "-o", s(&r)]);
+        let dense = read_array::<f32>(&r).unwrap();
+        assert_eq!(dense.shape, vec![4, 5, 6, 6]);
+        assert_eq!(dense.data, got.data, "render and query disagree at level {level}");
+    }
+    // `params` needs the grid's shape and gives its size.
+    let o = run_tool(EXE, &["params", "--config", s(&config), "--shape", "4,5,6"]);
+    assert!(o.status.success());
+    let text = String::from_utf8_lossy(&o.stdout);
+    let count: usize = text.lines().last().unwrap().parse().unwrap();
+    // Levels of spacing 1, 2, 4: 5·6·7 + 3·4·4 + 2·3·3 nodes of 4 features, decoder 15 → 16 → 16 → 6.
+    assert_eq!(count, (210 + 48 + 18) * 4 + (15 * 16 + 16) + (16 * 16 + 16) + (16 * 6 + 6));
+    assert!(text.contains(&format!("size {} bytes", 4 * count)), "{text}");
+    assert_fails_cleanly(EXE, &["params", "--config", s(&config)], "--shape", None);
+}
+
+/// Bad grid configs name the key (and, for sizes, the memory they would need); a model folder of
+/// another kind is named as what it is.
+#[test]
+fn grid_config_and_model_kind_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (pyr, _) = tiny_pyramid(tmp.path());
+    let out = tmp.path().join("out");
+    let volume = |config: &Path| {
+        vec![
+            "volume".to_string(),
+            "--pyramid".into(),
+            s(&pyr).into(),
+            "--channel".into(),
+            "all".into(),
+            "--config".into(),
+            s(config).into(),
+            "--samples".into(),
+            "100".into(),
+            "-o".into(),
+            s(&out).into(),
+        ]
+    };
+    let check = |config: &Path, needle: &str| {
+        let args = volume(config);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        assert_fails_cleanly(EXE, &args, needle, Some(&out));
+    };
+    check(&tiny_grid_config(tmp.path(), 6, r#", "resolution": 4"#), "resolution");
+    check(&tiny_grid_config(tmp.path(), 6, r#", "levels": 0"#), "encoding.levels");
+    check(&tiny_grid_config(tmp.path(), 6, r#", "log2_hashmap_size": 40"#), "encoding.log2_hashmap_size");
+    check(&tiny_grid_config(tmp.path(), 2, ""), "network.output_dimensions");
+    let huge = tmp.path().join("huge.json");
+    std::fs::write(
+        &huge,
+        r#"{"representation": "grid", "encoding": {"levels": 1, "features_per_level": 64, "base_spacing": 0.25},
+            "network": {"hidden_layers": 1, "width": 8, "output_dimensions": 6},
+            "optimiser": {"learning_rate": 0.01, "batch_size": 64}}"#,
+    )
+    .unwrap();
+    let o = run_tool(EXE, &["params", "--config", s(&huge), "--shape", "4000,4000,4000"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("GiB") && e.contains("features_per_level"), "{e}");
+    let unknown = tmp.path().join("unknown.json");
+    std::fs::write(&unknown, r#"{"representation": "octree", "levels": 3}"#).unwrap();
+    check(&unknown, "octree");
+    // An appearance network's folder where a representation model belongs.
+    let positions = tmp.path().join("p.npy");
+    write_array(&positions, &[1, 3], &[0i32, 0, 0]).unwrap();
+    let q = tmp.path().join("q.npy");
+    let rpnn = repo_root().join("data/models/m34");
+    assert_fails_cleanly(
+        EXE,
+        &["query", "--model", s(&rpnn), "--positions", s(&positions), "--level", "0", "-o", s(&q)],
+        "appearance network (RPNN) model",
+        Some(&q),
+    );
 }

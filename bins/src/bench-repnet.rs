@@ -1,11 +1,13 @@
 //! `bench-repnet`: error against training time of the representation network, for the 2D image
 //! (thesis Table 5.1 network, thesis settings and ours) and one slab (Table 5.6 network, the
 //! thesis's plain sampling and ours: the stencil region of the top surface with bandwidth-matched
-//! counts), with samples/s and peak memory. Short by design (about 2½ minutes with the defaults);
-//! docs/repnet.md holds the longer measurements.
+//! counts; and the `grid` representation, issue 14, with the same sampling), with samples/s,
+//! queries/s and peak memory. Short by design (about 3 minutes with the defaults); docs/repnet.md
+//! holds the longer measurements.
 
 use clap::Parser;
 use printvol::log::{Log, run_tool};
+use printvol::repnet::config::RepresentationConfig;
 use printvol::repnet::data::{Channel, image_data, pyramid_data};
 use printvol::repnet::{Config, Domain, GridData, Model, SamplePlan, TrainOptions, stencil_region, train};
 use printvol::surface::Positions;
@@ -18,8 +20,9 @@ use std::process::{Command, ExitCode};
 /// Trains the representation network for a few fixed time budgets and prints a table of error
 /// (PSNR for the image; for the slab nRMSE = RMSE / max pooled over the 9 levels, over the region
 /// the stencils of the slab's top-surface voxels reach) against training time,
-/// with training samples/s and the peak resident memory of each case (Linux VmHWM, reset between
-/// cases through /proc/self/clear_refs where the kernel allows it).
+/// with training samples/s, queries/s of the trained model (QUERIES random positions at level 2,
+/// batched and in parallel as query-stencils asks them) and the peak resident memory of each case
+/// (Linux VmHWM, reset between cases through /proc/self/clear_refs where the kernel allows it).
 #[derive(Parser)]
 #[command(name = "bench-repnet", version, verbatim_doc_comment)]
 struct Cli {
@@ -107,6 +110,7 @@ struct Case {
     name: String,
     curve: Vec<(f64, u64, f64)>, // (training seconds, samples, error)
     samples_per_s: f64,
+    queries_per_s: f64,
     final_error: f64,
     peak: Option<f64>,
     peak_is_case: bool,
@@ -134,7 +138,7 @@ fn bench_case(
     name: &str,
     data: &GridData,
     kind: &str,
-    config: &Config,
+    config: &RepresentationConfig,
     seconds: f64,
     plan: SamplePlan,
     eval_region: Option<Vec<Vec<u32>>>,
@@ -182,15 +186,25 @@ fn bench_case(
     };
     let summary = train(&mut model, data, &options, &log, &mut sink)?;
     let final_error = curve.last().map_or(f64::NAN, |c| c.2);
+    let mut rng = printvol::rng::Pcg32::new(cli.seed.seed, 7);
+    let positions: Vec<f32> = (0..QUERIES * model.dims()).map(|_| rng.uniform() as f32).collect();
+    let t0 = std::time::Instant::now();
+    let values = model.query_flat(&positions, &model.level_sigma(2.min(model.levels() - 1)));
+    let queries_per_s = QUERIES as f64 / t0.elapsed().as_secs_f64();
+    std::hint::black_box(values);
     Ok(Case {
         name: name.into(),
         curve,
         samples_per_s: summary.samples_per_s,
+        queries_per_s,
         final_error,
         peak: printvol::log::peak_rss_mib(),
         peak_is_case,
     })
 }
+
+/// Positions per query-speed measurement.
+const QUERIES: usize = 1 << 18;
 
 fn main() -> ExitCode {
     run_tool(|| {
@@ -206,7 +220,16 @@ fn main() -> ExitCode {
         let t51 = Config::read(&configs.join("table-5.1.json"))?;
         let mut t51_ours = t51.clone();
         t51_ours.learning_rate = 2e-3;
-        let t56 = Config::read(&configs.join("table-5.6.json"))?;
+        let (t51, t51_ours) = (t51.into(), t51_ours.into());
+        let t56 = Config::read(&configs.join("table-5.6.json"))?.into();
+        // Config C's grid, with the two outputs of one channel as the MLP's.
+        let grid = match RepresentationConfig::read(&configs.join("grid.json"))? {
+            RepresentationConfig::Grid(mut g) => {
+                g.network.output_dimensions = 2;
+                RepresentationConfig::Grid(g)
+            }
+            RepresentationConfig::Mlp(_) => return Err(Error::invalid("data/configs/repnet/grid.json is not a grid")),
+        };
         let threads = rayon::current_num_threads();
         eprintln!(
             "bench-repnet: {threads} threads; image {} s per case, slab {} s per case",
@@ -259,6 +282,17 @@ fn main() -> ExitCode {
                 "volume",
                 &t56,
                 cli.slab_seconds,
+                ours.clone(),
+                None,
+                &cli,
+                8192,
+            )?,
+            bench_case(
+                "slab, grid (region+bandwidth)",
+                &slab,
+                "volume",
+                &grid,
+                cli.slab_seconds,
                 ours,
                 None,
                 &cli,
@@ -269,23 +303,24 @@ fn main() -> ExitCode {
             "# error against training time ({threads} threads; image: PSNR dB, all pixels; slab: nRMSE pooled over the 9 levels over the top surface's stencil region, at most 8192 random voxels per level)"
         );
         println!(
-            "{:<42} {:>8} {:>11} {:>10} {:>11} {:>9}",
-            "case", "train s", "samples", "error", "samples/s", "peak MiB"
+            "{:<42} {:>8} {:>11} {:>10} {:>11} {:>11} {:>9}",
+            "case", "train s", "samples", "error", "samples/s", "queries/s", "peak MiB"
         );
         for c in &cases {
             for (i, &(t, n, err)) in c.curve.iter().enumerate() {
                 let last = i + 1 == c.curve.len();
-                let (sps, peak) = if last {
+                let (sps, qps, peak) = if last {
                     (
                         format!("{:.0}", c.samples_per_s),
+                        format!("{:.0}", c.queries_per_s),
                         c.peak.map_or("-".into(), |p| format!("{p:.0}{}", if c.peak_is_case { "" } else { "*" })),
                     )
                 } else {
-                    (String::new(), String::new())
+                    (String::new(), String::new(), String::new())
                 };
                 let err = if c.name.starts_with("image") { format!("{err:.2} dB") } else { format!("{err:.4}") };
                 println!(
-                    "{:<42} {t:>8.1} {n:>11} {err:>10} {sps:>11} {peak:>9}",
+                    "{:<42} {t:>8.1} {n:>11} {err:>10} {sps:>11} {qps:>11} {peak:>9}",
                     if i == 0 { c.name.as_str() } else { "" }
                 );
             }
@@ -296,7 +331,7 @@ fn main() -> ExitCode {
         if let Some(path) = &cli.json {
             let mut text = String::new();
             for c in &cases {
-                let rec = json!({"case": c.name, "samples_per_s": c.samples_per_s, "final_error": c.final_error,
+                let rec = json!({"case": c.name, "samples_per_s": c.samples_per_s, "queries_per_s": c.queries_per_s, "final_error": c.final_error,
                     "peak_mib": c.peak, "curve": c.curve.iter().map(|&(t, n, e)| json!([t, n, e])).collect::<Vec<_>>()});
                 text.push_str(&rec.to_string());
                 text.push('\n');

@@ -4,9 +4,11 @@ use clap::{Args as ClapArgs, Parser, Subcommand};
 use printvol::io::atomic::OutputFolder;
 use printvol::io::npy::{read_array_shaped, write_array};
 use printvol::log::{Log, run_tool_naming};
+use printvol::repnet::config::RepresentationConfig;
 use printvol::repnet::data::{Channel, image_data, pyramid_data};
+use printvol::repnet::model::Representation;
 use printvol::repnet::train::{LevelMetrics, TrainingDone, level_metrics, subsample};
-use printvol::repnet::{Config, Domain, GridData, Model, SamplePlan, TrainOptions, stencil_region, train};
+use printvol::repnet::{Domain, GridData, Model, SamplePlan, TrainOptions, stencil_region, train};
 use printvol::surface::Positions;
 use printvol::{Error, Result};
 use printvol_bins::{QuietArg, SeedArg};
@@ -32,10 +34,14 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Prints the network's layers and, as the last line, its trainable parameter count.
+    /// Prints the network's layers (and a grid's levels) and, as the last line, its trainable
+    /// parameter count. A `grid` config's size depends on the grid: give --shape.
     Params {
         #[arg(long, value_name = "C.json")]
         config: PathBuf,
+        /// The represented grid's shape in cells, z,y,x (or H,W); needed for a `grid` config.
+        #[arg(long, value_name = "N,N[,N]", value_delimiter = ',')]
+        shape: Option<Vec<usize>>,
     },
     /// Trains on one PNG (8-bit values / 255); with --levels on its Gaussian blurs (SD in pixels).
     /// Writes DIR/config.json, DIR/weights.safetensors, DIR/log.jsonl and DIR/prediction.npy:
@@ -163,14 +169,9 @@ fn parse_samples(s: &str) -> std::result::Result<u64, String> {
     Ok(v as u64)
 }
 
-fn read_config(args: &TrainArgs) -> Result<Config> {
-    let mut config = Config::read(&args.config)?;
-    if let Some(b) = args.batch_size {
-        config.batch_size = b;
-    }
-    if let Some(lr) = args.learning_rate {
-        config.learning_rate = lr;
-    }
+fn read_config(args: &TrainArgs) -> Result<RepresentationConfig> {
+    let mut config = RepresentationConfig::read(&args.config)?;
+    config.set_optimiser(args.batch_size, args.learning_rate);
     config.validate().map_err(|e| Error::invalid(format!("{}: {e}", args.config.display())))?;
     if let Some(s) = args.time_budget
         && !(s.is_finite() && s > 0.0)
@@ -189,7 +190,7 @@ fn run_training(
     data: GridData,
     names: Vec<String>,
     args: &TrainArgs,
-    config: Config,
+    config: RepresentationConfig,
     region: Option<Vec<Vec<u32>>>,
 ) -> Result<(Model, OutputFolder)> {
     let log = Log::new("train-repnet", args.quiet.quiet);
@@ -205,20 +206,33 @@ fn run_training(
         .map_err(|e| Error::invalid(format!("{}: {e}", args.config.display())))?;
     if let Some(init) = &args.init {
         let other = Model::load(init)?;
-        if other.network.params.len() != model.network.params.len()
-            || other.network.config.layer_shapes(other.dims()) != config.layer_shapes(model.dims())
-        {
+        let same = match (&other.representation, &model.representation) {
+            (Representation::Mlp(a), Representation::Mlp(b)) => {
+                a.config.layer_shapes(a.dims) == b.config.layer_shapes(b.dims) && a.params.len() == b.params.len()
+            }
+            (Representation::Grid(a), Representation::Grid(b)) => {
+                a.levels == b.levels && a.params.len() == b.params.len()
+            }
+            _ => false,
+        };
+        if !same {
             return Err(Error::format(
                 init.join("config.json"),
-                "--init: the model's architecture differs from the config's",
+                format!(
+                    "--init: the model's architecture ({}, {} parameters) differs from the config's ({}, {})",
+                    other.representation.kind(),
+                    other.representation.parameter_count(),
+                    model.representation.kind(),
+                    model.representation.parameter_count()
+                ),
             ));
         }
-        model.network.params = other.network.params;
+        *model.representation.params_mut() = other.representation.params().to_vec();
     }
     let epochs = match (args.epochs, args.time_budget.is_some() || args.samples.is_some()) {
         (Some(n), _) => n,
         (None, true) => usize::MAX / 2,
-        (None, false) => config.epochs,
+        (None, false) => config.training().epochs,
     };
     // Built under a temporary name beside --output and moved there by the caller's commit; on an
     // error or an interrupt nothing is left.
@@ -243,7 +257,7 @@ fn run_training(
         },
         eval_region: None,
     };
-    log.event("start", json!({"kind": kind, "source": source, "shape": data.shape, "levels": data.level_sd, "parameters": model.network.parameter_count(), "config": config}));
+    log.event("start", json!({"kind": kind, "source": source, "shape": data.shape, "levels": data.level_sd, "representation": config.kind(), "parameters": model.representation.parameter_count(), "bytes": 4 * model.representation.parameter_count(), "config": config.to_value()}));
     let mut sink = |v: &Value| -> Result<()> {
         writeln!(log_file, "{v}").and_then(|_| log_file.flush()).map_err(|e| Error::io(&log_path, e))
     };
@@ -269,27 +283,62 @@ fn read_region(path: &Path, data: &GridData) -> Result<Vec<Vec<u32>>> {
     Ok(stencil_region(shape, &centres, data.levels()))
 }
 
+/// Prints dense layers: (inputs, whether the encoded input (E values) is appended, outputs).
+fn print_layers(shapes: &[(usize, bool, usize)], e: usize) {
+    for (i, (inputs, skip, outputs)) in shapes.iter().enumerate() {
+        let fan_in = inputs + if *skip { e } else { 0 };
+        println!(
+            "dense_{i:02}: {fan_in} -> {outputs}{} ({} parameters)",
+            if *skip { " (skip: + encoded input)" } else { "" },
+            fan_in * outputs + outputs
+        );
+    }
+}
+
 /// The library settings this tool's flags set, for its error messages.
 const FLAGS: &[(&str, &str)] = &[("levels", "--levels")];
 
 fn main() -> ExitCode {
     run_tool_naming(FLAGS, || match Cli::parse().command {
-        Command::Params { config } => {
-            let c = Config::read(&config)?;
-            let dims = c.dims_or(if c.output_dimensions == 3 { 2 } else { 3 });
-            let e = c.encoded_size(dims);
-            println!("input dimensions {dims}, encoded inputs {e}");
-            for (i, (inputs, skip, outputs)) in c.layer_shapes(dims).iter().enumerate() {
-                let fan_in = inputs + if *skip { e } else { 0 };
-                println!(
-                    "dense_{i:02}: {fan_in} -> {outputs}{} ({} parameters)",
-                    if *skip { " (skip: + encoded input)" } else { "" },
-                    fan_in * outputs + outputs
-                );
+        Command::Params { config, shape } => match RepresentationConfig::read(&config)? {
+            RepresentationConfig::Mlp(c) => {
+                let dims = c.dims_or(if c.output_dimensions == 3 { 2 } else { 3 });
+                let e = c.encoded_size(dims);
+                println!("input dimensions {dims}, encoded inputs {e}");
+                print_layers(&c.layer_shapes(dims), e);
+                println!("{}", c.parameter_count(dims));
+                Ok(())
             }
-            println!("{}", c.parameter_count(dims));
-            Ok(())
-        }
+            RepresentationConfig::Grid(g) => {
+                let Some(shape) = shape.filter(|s| (s.len() == 2 || s.len() == 3) && !s.contains(&0)) else {
+                    return Err(Error::invalid(format!(
+                        "{}: a grid's size depends on the grid: give --shape z,y,x (or H,W), not empty",
+                        config.display()
+                    )));
+                };
+                let total = g.parameter_count(&shape)?;
+                let f = g.encoding.features_per_level;
+                for (k, l) in g.levels_for(&shape)?.iter().enumerate() {
+                    println!(
+                        "grid_{k:02}: spacing {} cells, nodes {:?}, {} {} entries × {f} features ({} parameters)",
+                        l.spacing,
+                        l.nodes,
+                        if l.hashed { "hashed into" } else { "dense," },
+                        l.entries,
+                        l.entries * f
+                    );
+                }
+                let inputs = g.decoder_inputs();
+                println!("decoder inputs {inputs} (G·F prefiltered features + G prefilter factors)");
+                let mut shapes = vec![(inputs, false, g.network.width)];
+                shapes.extend((1..g.network.hidden_layers).map(|_| (g.network.width, false, g.network.width)));
+                shapes.push((g.network.width, false, g.network.output_dimensions));
+                print_layers(&shapes, 0);
+                println!("size {} bytes (float32)", 4 * total);
+                println!("{total}");
+                Ok(())
+            }
+        },
         Command::Image { image, levels, train } => {
             let config = read_config(&train)?;
             let with_levels = levels.is_some();

@@ -287,6 +287,11 @@ pub fn mib(x: Option<f64>) -> String {
     x.map_or("–".into(), |m| format!("{m:.0}"))
 }
 
+/// "channel 0" … "channel 2", or "all channels" for one model of all three (`grid`).
+fn channel_label(channel: Option<usize>) -> String {
+    channel.map_or("all channels".into(), |c| format!("channel {c}"))
+}
+
 pub fn secs(x: Option<f64>) -> String {
     x.map_or("–".into(), |s| format!("{s:.1}"))
 }
@@ -494,7 +499,12 @@ impl Comparison {
                         let parts: Vec<String> = trainings
                             .iter()
                             .map(|t| {
-                                format!("channel {}: {} epochs in {} s", t.channel, num(t.epochs), secs(t.seconds))
+                                format!(
+                                    "{}: {} epochs in {} s",
+                                    channel_label(t.channel),
+                                    num(t.epochs),
+                                    secs(t.seconds)
+                                )
                             })
                             .collect();
                         let _ = write!(head, "; representation networks {}", parts.join(", "));
@@ -556,7 +566,7 @@ impl Comparison {
                 let _ = writeln!(
                     s,
                     "| {} | {} | {} |",
-                    ["R", "G", "B"][tr.channel.min(2)],
+                    tr.channel.map_or("RGB", |c| ["R", "G", "B"][c.min(2)]),
                     num(tr.epochs),
                     secs(tr.seconds)
                 );

@@ -29,10 +29,12 @@ pub struct Stage {
     pub counted: bool,
 }
 
-/// The representation network's training of one colour channel (Config C).
+/// The representation's training of one colour channel (Config C with `mlp`), or of all three in
+/// one model (`grid`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RepnetTraining {
-    pub channel: usize,
+    /// `None`: one model of all three channels.
+    pub channel: Option<usize>,
     /// Epochs trained (fractional under a time budget); `None` when the log has no `done` event.
     pub epochs: Option<f64>,
     pub seconds: Option<f64>,
@@ -293,20 +295,23 @@ fn read_run(dir: &Path, c: Config, pyramid_seconds: Option<f64>, notes: &mut Vec
 
     if c == Config::C {
         let mut trainings = Vec::new();
-        for channel in 0..3 {
-            let path = cdir.join("repnet").join(channel.to_string()).join("log.jsonl");
+        // One model of all channels (grid) at repnet/, or one per channel (mlp) at repnet/<c>/.
+        let channels: Vec<Option<usize>> =
+            if cdir.join("repnet/log.jsonl").is_file() { vec![None] } else { (0..3).map(Some).collect() };
+        for channel in channels {
+            let (path, name) = match channel {
+                Some(c) => (cdir.join("repnet").join(c.to_string()).join("log.jsonl"), format!("channel {c}'s")),
+                None => (cdir.join("repnet/log.jsonl"), "the representation's".to_string()),
+            };
             if !path.is_file() {
-                notes.push(format!("{} is missing: channel {channel}'s training is unknown", path.display()));
+                notes.push(format!("{} is missing: {name} training is unknown", path.display()));
                 trainings.push(RepnetTraining { channel, epochs: None, seconds: None });
                 continue;
             }
             let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
             let done = TrainingDone::last_in(&path, &text)?;
             if done.is_none() {
-                notes.push(format!(
-                    "{} has no \"done\" event: channel {channel}'s training did not finish",
-                    path.display()
-                ));
+                notes.push(format!("{} has no \"done\" event: {name} training did not finish", path.display()));
             }
             let (epochs, seconds) = (done.as_ref().map(|d| d.epochs), done.as_ref().map(|d| d.seconds));
             trainings.push(RepnetTraining { channel, epochs, seconds });

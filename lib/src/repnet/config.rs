@@ -19,6 +19,7 @@
 //! (Table 5.6: d 3, L 24, 8 × 128, 1 × 64, 2 outputs) and 2,367,234 (Table 5.8: d 3, L 64, 8 × 512,
 //! 1 × 256, 2 outputs). The attenuation of Eq. 2.2 adds no inputs (it scales the sin/cos features).
 
+use super::grid::GridConfig;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -245,6 +246,139 @@ impl Config {
     pub fn parameter_count(&self, dims: usize) -> usize {
         let e = self.encoded_size(dims);
         self.layer_shapes(dims).iter().map(|&(i, skip, o)| (i + if skip { e } else { 0 }) * o + o).sum()
+    }
+}
+
+/// Either representation's settings, as a config file gives them: a file with
+/// `"representation": "grid"` is a [`GridConfig`]; any other (the thesis's keys, optionally with
+/// `"representation": "mlp"`) is the thesis's MLP.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RepresentationConfig {
+    Mlp(Config),
+    Grid(GridConfig),
+}
+
+/// The settings the training loop needs, whichever the representation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrainingSettings {
+    pub batch_size: usize,
+    pub learning_rate: f64,
+    pub restarts: usize,
+    pub super_sampling: bool,
+    pub epochs: usize,
+    pub output_range: [f32; 2],
+    /// Adam's β2 and ε.
+    pub beta2: f64,
+    pub epsilon: f64,
+}
+
+impl RepresentationConfig {
+    /// `mlp` or `grid`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            RepresentationConfig::Mlp(_) => "mlp",
+            RepresentationConfig::Grid(_) => super::grid::KIND,
+        }
+    }
+
+    /// Reads and validates a configuration file of either kind; errors name the file and the key.
+    pub fn read(path: &Path) -> Result<RepresentationConfig> {
+        let value: serde_json::Value = crate::io::json::read_json(path)?;
+        let config = Self::from_value(value).map_err(|e| Error::format(path, e.to_string()))?;
+        config.validate().map_err(|e| Error::format(path, e.to_string()))?;
+        Ok(config)
+    }
+
+    /// Parses either kind (not validated).
+    pub fn from_value(mut value: serde_json::Value) -> Result<RepresentationConfig> {
+        let kind = value.get("representation").map(|k| k.as_str().map(str::to_owned));
+        let parse_error = |e: serde_json::Error| Error::invalid(e.to_string());
+        match kind {
+            Some(Some(k)) if k == super::grid::KIND => {
+                Ok(RepresentationConfig::Grid(serde_json::from_value(value).map_err(parse_error)?))
+            }
+            None => Ok(RepresentationConfig::Mlp(serde_json::from_value(value).map_err(parse_error)?)),
+            Some(Some(k)) if k == "mlp" => {
+                value.as_object_mut().expect("has a key").remove("representation");
+                Ok(RepresentationConfig::Mlp(serde_json::from_value(value).map_err(parse_error)?))
+            }
+            Some(k) => Err(Error::invalid(format!(
+                "config key `representation`: {} is not a representation: `mlp` (the thesis's network) or `grid`",
+                k.map_or("a non-string".to_string(), |k| format!("{k:?}"))
+            ))),
+        }
+    }
+
+    /// The file's JSON (the MLP's without a `representation` key, as the thesis wrote it).
+    pub fn to_value(&self) -> serde_json::Value {
+        match self {
+            RepresentationConfig::Mlp(c) => serde_json::to_value(c),
+            RepresentationConfig::Grid(g) => serde_json::to_value(g),
+        }
+        .expect("configs serialise")
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        match self {
+            RepresentationConfig::Mlp(c) => c.validate(),
+            RepresentationConfig::Grid(g) => g.validate(),
+        }
+    }
+
+    pub fn training(&self) -> TrainingSettings {
+        match self {
+            RepresentationConfig::Mlp(c) => TrainingSettings {
+                batch_size: c.batch_size,
+                learning_rate: c.learning_rate,
+                restarts: c.restarts,
+                super_sampling: c.super_sampling,
+                epochs: c.epochs,
+                output_range: c.output_range,
+                beta2: crate::nn::adam::BETA2,
+                epsilon: crate::nn::adam::EPSILON,
+            },
+            RepresentationConfig::Grid(g) => {
+                let o = &g.optimiser;
+                TrainingSettings {
+                    batch_size: o.batch_size,
+                    learning_rate: o.learning_rate,
+                    restarts: o.restarts,
+                    super_sampling: o.super_sampling,
+                    epochs: o.epochs,
+                    output_range: o.output_range,
+                    beta2: o.beta2,
+                    epsilon: o.epsilon,
+                }
+            }
+        }
+    }
+
+    /// Overrides the batch size and the learning rate (command-line flags).
+    pub fn set_optimiser(&mut self, batch_size: Option<usize>, learning_rate: Option<f64>) {
+        let (b, lr) = match self {
+            RepresentationConfig::Mlp(c) => (&mut c.batch_size, &mut c.learning_rate),
+            RepresentationConfig::Grid(g) => (&mut g.optimiser.batch_size, &mut g.optimiser.learning_rate),
+        };
+        if let Some(v) = batch_size {
+            *b = v;
+        }
+        if let Some(v) = learning_rate {
+            *lr = v;
+        }
+    }
+
+    /// The outputs the config declares.
+    pub fn output_dimensions(&self) -> usize {
+        match self {
+            RepresentationConfig::Mlp(c) => c.output_dimensions,
+            RepresentationConfig::Grid(g) => g.network.output_dimensions,
+        }
+    }
+}
+
+impl From<Config> for RepresentationConfig {
+    fn from(c: Config) -> Self {
+        RepresentationConfig::Mlp(c)
     }
 }
 

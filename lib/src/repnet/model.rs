@@ -1,8 +1,9 @@
 //! A trained representation network with what it represents: the grid, the blur levels, the output
 //! normalisation; saved as `config.json` + `weights.safetensors`, and queried in parallel batches.
 
-use super::config::Config;
-use super::network::Network;
+use super::config::RepresentationConfig;
+use super::grid::{self, FeatureGrid, GridWorkspace};
+use super::network::{Network, Workspace};
 use crate::{Error, Result};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -37,15 +38,169 @@ pub struct Domain {
 #[serde(deny_unknown_fields)]
 struct ModelFile {
     format: String,
+    /// `mlp` or `grid`; absent in the files of the MLP written before the grid existed.
+    #[serde(default = "default_representation")]
+    representation: String,
     parameter_count: usize,
-    config: Config,
+    config: serde_json::Value,
     domain: Domain,
 }
 
-/// A representation network and its domain.
+fn default_representation() -> String {
+    "mlp".into()
+}
+
+/// What stores the represented values.
+#[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)] // one per model; its size does not matter
+pub enum Representation {
+    /// The thesis's MLP with integrated positional encoding.
+    Mlp(Network),
+    /// A prefiltered multiresolution feature grid with a small decoder.
+    Grid(FeatureGrid),
+}
+
+/// One forward and backward pass's buffers, of the model's representation.
+#[derive(Debug, Clone)]
+pub enum Scratch {
+    Mlp(Workspace),
+    Grid(GridWorkspace),
+}
+
+impl Representation {
+    pub fn config(&self) -> RepresentationConfig {
+        match self {
+            Representation::Mlp(n) => RepresentationConfig::Mlp(n.config.clone()),
+            Representation::Grid(g) => RepresentationConfig::Grid(g.config.clone()),
+        }
+    }
+
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Representation::Mlp(_) => "mlp",
+            Representation::Grid(_) => grid::KIND,
+        }
+    }
+
+    pub fn params(&self) -> &[f32] {
+        match self {
+            Representation::Mlp(n) => &n.params,
+            Representation::Grid(g) => &g.params,
+        }
+    }
+
+    pub fn params_mut(&mut self) -> &mut Vec<f32> {
+        match self {
+            Representation::Mlp(n) => &mut n.params,
+            Representation::Grid(g) => &mut g.params,
+        }
+    }
+
+    pub fn parameter_count(&self) -> usize {
+        self.params().len()
+    }
+
+    pub fn outputs(&self) -> usize {
+        match self {
+            Representation::Mlp(n) => n.outputs(),
+            Representation::Grid(g) => g.outputs(),
+        }
+    }
+
+    pub fn workspace(&self, capacity: usize) -> Scratch {
+        match self {
+            Representation::Mlp(n) => Scratch::Mlp(n.workspace(capacity)),
+            Representation::Grid(g) => Scratch::Grid(g.workspace(capacity)),
+        }
+    }
+
+    /// Sets row `row`'s input: a position normalised to [0, 1] and the SD per axis (normalised).
+    pub fn set_query(
+        &self,
+        scratch: &mut Scratch,
+        row: usize,
+        position: &[f32],
+        sigma: &[f32],
+        attenuation: &mut [f32],
+    ) {
+        match (self, scratch) {
+            (Representation::Mlp(n), Scratch::Mlp(ws)) => {
+                let e = n.encoding.size();
+                n.encoding.attenuation(sigma, attenuation);
+                n.encoding.encode(position, attenuation, &mut ws.encoded[row * e..(row + 1) * e]);
+            }
+            (Representation::Grid(g), Scratch::Grid(ws)) => g.set_query(ws, row, position, sigma),
+            _ => unreachable!("a workspace of another representation"),
+        }
+    }
+
+    /// Forward pass of `n` rows; the outputs are [`Self::output`].
+    pub fn forward(&self, scratch: &mut Scratch, n: usize) {
+        match (self, scratch) {
+            (Representation::Mlp(net), Scratch::Mlp(ws)) => net.forward(ws, n),
+            (Representation::Grid(g), Scratch::Grid(ws)) => g.forward(ws, n),
+            _ => unreachable!("a workspace of another representation"),
+        }
+    }
+
+    pub fn output<'a>(&self, scratch: &'a Scratch, n: usize) -> &'a [f32] {
+        match scratch {
+            Scratch::Mlp(ws) => &ws.activations.last().expect("a network has layers")[..n * self.outputs()],
+            Scratch::Grid(ws) => &ws.decoder.activations.last().expect("a decoder has layers")[..n * self.outputs()],
+        }
+    }
+
+    /// The outputs of the last forward pass and where dLoss/dOutput goes before [`Self::backward`].
+    pub fn output_and_gradient<'a>(&self, scratch: &'a mut Scratch, n: usize) -> (&'a [f32], &'a mut [f32]) {
+        let o = self.outputs();
+        let ws = match scratch {
+            Scratch::Mlp(ws) => ws,
+            Scratch::Grid(ws) => &mut ws.decoder,
+        };
+        (&ws.activations.last().expect("a network has layers")[..n * o], &mut ws.grad_a[..n * o])
+    }
+
+    /// Backward pass after [`Self::forward`]: adds the parameter gradients to `grad`.
+    pub fn backward(&self, scratch: &mut Scratch, n: usize, grad: &mut [f32]) {
+        match (self, scratch) {
+            (Representation::Mlp(net), Scratch::Mlp(ws)) => net.backward(ws, n, grad),
+            (Representation::Grid(g), Scratch::Grid(ws)) => g.backward(ws, n, grad),
+            _ => unreachable!("a workspace of another representation"),
+        }
+    }
+
+    /// The parameters whose gradient training accumulates densely, per worker: all of the MLP's,
+    /// the grid's decoder (its tables' gradient comes as a list: [`Self::backward_training`]).
+    pub fn dense_parameters(&self) -> std::ops::Range<usize> {
+        match self {
+            Representation::Mlp(n) => 0..n.params.len(),
+            Representation::Grid(g) => g.decoder_offset..g.params.len(),
+        }
+    }
+
+    /// Backward pass for training: the gradient of [`Self::dense_parameters`] is added to
+    /// `dense_grad`; a grid's table gradient is left in its workspace's list.
+    pub fn backward_training(&self, scratch: &mut Scratch, n: usize, dense_grad: &mut [f32]) {
+        match (self, scratch) {
+            (Representation::Mlp(net), Scratch::Mlp(ws)) => net.backward(ws, n, dense_grad),
+            (Representation::Grid(g), Scratch::Grid(ws)) => g.backward_sparse(ws, n, dense_grad),
+            _ => unreachable!("a workspace of another representation"),
+        }
+    }
+
+    /// The scratch size of [`Self::set_query`]'s attenuation buffer.
+    fn attenuation_len(&self, dims: usize) -> usize {
+        match self {
+            Representation::Mlp(n) => dims * n.config.posenc_size,
+            Representation::Grid(_) => 0,
+        }
+    }
+}
+
+/// A representation and its domain.
 #[derive(Debug, Clone)]
 pub struct Model {
-    pub network: Network,
+    pub representation: Representation,
     pub domain: Domain,
 }
 
@@ -54,39 +209,54 @@ fn weight_name(layer: usize, part: &str) -> String {
 }
 
 impl Model {
-    pub fn new(config: &Config, domain: Domain, seed: u64) -> Result<Model> {
+    pub fn new(config: &RepresentationConfig, domain: Domain, seed: u64) -> Result<Model> {
         config.validate()?;
         let dims = domain.shape.len();
         if !(dims == 2 || dims == 3) || domain.shape.contains(&0) {
             return Err(Error::invalid(format!("grid shape {:?} must be 2D or 3D and not empty", domain.shape)));
         }
-        if let Some(d) = config.input_dimensions
+        if let RepresentationConfig::Mlp(c) = config
+            && let Some(d) = c.input_dimensions
             && d != dims
         {
             return Err(Error::invalid(format!(
                 "config key `input_dimensions` is {d} but the data is {dims}-dimensional"
             )));
         }
-        if domain.output_max.len() != config.output_dimensions {
+        if domain.output_max.len() != config.output_dimensions() {
+            let key = if let RepresentationConfig::Grid(_) = config {
+                "network.output_dimensions"
+            } else {
+                "output_dimensions"
+            };
             return Err(Error::invalid(format!(
-                "config key `output_dimensions` is {} but the data has {} channels",
-                config.output_dimensions,
+                "config key `{key}` is {} but the data has {} channels",
+                config.output_dimensions(),
                 domain.output_max.len()
             )));
         }
-        Ok(Model { network: Network::new(config, dims, seed), domain })
+        let representation = match config {
+            RepresentationConfig::Mlp(config) => Representation::Mlp(Network::new(config, dims, seed)),
+            RepresentationConfig::Grid(g) => Representation::Grid(FeatureGrid::new(g, &domain.shape, seed)?),
+        };
+        Ok(Model { representation, domain })
     }
 
     pub fn dims(&self) -> usize {
-        self.network.dims
+        self.domain.shape.len()
     }
 
     pub fn outputs(&self) -> usize {
-        self.network.outputs()
+        self.representation.outputs()
     }
 
     pub fn levels(&self) -> usize {
         self.domain.level_sd.len()
+    }
+
+    /// The settings the model was trained with.
+    pub fn training(&self) -> crate::repnet::config::TrainingSettings {
+        self.representation.config().training()
     }
 
     /// The SD of `level` per axis in normalised units.
@@ -97,14 +267,14 @@ impl Model {
 
     /// Maps data values to the network's range: [0, max] → `output_range`.
     pub fn normalise(&self, channel: usize, value: f32) -> f32 {
-        let [lo, hi] = self.network.config.output_range;
+        let [lo, hi] = self.output_range();
         let max = self.domain.output_max[channel];
         if max > 0.0 { lo + (hi - lo) * value / max } else { lo }
     }
 
     /// The inverse of [`Self::normalise`] (0 for a channel whose maximum is 0).
     pub fn denormalise(&self, channel: usize, value: f32) -> f32 {
-        let [lo, hi] = self.network.config.output_range;
+        let [lo, hi] = self.output_range();
         let max = self.domain.output_max[channel];
         if max > 0.0 { (value - lo) / (hi - lo) * max } else { 0.0 }
     }
@@ -118,26 +288,23 @@ impl Model {
         let n = positions.len() / d;
         let per_sample = sigma.len() == n * d && n != 1;
         assert!(per_sample || sigma.len() == d, "query: sigma must be N × {d} or {d}");
-        let e = self.network.encoding.size();
-        let l = self.network.config.posenc_size;
         let mut out = vec![0.0f32; n * o];
-        let net = &self.network;
+        let rep = &self.representation;
         positions.par_chunks(QUERY_CHUNK * d).zip(out.par_chunks_mut(QUERY_CHUNK * o)).enumerate().for_each_init(
-            || (net.workspace(QUERY_CHUNK), vec![0.0f32; d * l]),
+            || (rep.workspace(QUERY_CHUNK), vec![0.0f32; rep.attenuation_len(d)]),
             |(ws, att), (chunk, (pos, out))| {
                 let m = pos.len() / d;
-                if !per_sample {
-                    net.encoding.attenuation(sigma, att);
-                }
                 for i in 0..m {
-                    if per_sample {
+                    let s = if per_sample {
                         let k = (chunk * QUERY_CHUNK + i) * d;
-                        net.encoding.attenuation(&sigma[k..k + d], att);
-                    }
-                    net.encoding.encode(&pos[i * d..(i + 1) * d], att, &mut ws.encoded[i * e..(i + 1) * e]);
+                        &sigma[k..k + d]
+                    } else {
+                        sigma
+                    };
+                    rep.set_query(ws, i, &pos[i * d..(i + 1) * d], s, att);
                 }
-                net.forward(ws, m);
-                out.copy_from_slice(&ws.activations.last().unwrap()[..m * o]);
+                rep.forward(ws, m);
+                out.copy_from_slice(rep.output(ws, m));
             },
         );
         out
@@ -193,64 +360,105 @@ impl Model {
         self.query_flat(&positions, &self.level_sigma(level))
     }
 
+    /// The output normalisation's interval.
+    fn output_range(&self) -> [f32; 2] {
+        match &self.representation {
+            Representation::Mlp(n) => n.config.output_range,
+            Representation::Grid(g) => g.config.optimiser.output_range,
+        }
+    }
+
     /// Writes `dir/config.json` and `dir/weights.safetensors` (each atomically).
     pub fn save(&self, dir: &Path) -> Result<()> {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-        let net = &self.network;
-        let mut tensors: Vec<(String, Vec<usize>, &[f32])> = Vec::new();
-        for (l, layer) in net.layers.iter().enumerate() {
-            let fan_in = (layer.bias - layer.weight) / layer.outputs;
-            tensors.push((
-                weight_name(l, "kernel"),
-                vec![fan_in, layer.outputs],
-                &net.params[layer.weight..layer.bias],
-            ));
-            tensors.push((
-                weight_name(l, "bias"),
-                vec![layer.outputs],
-                &net.params[layer.bias..layer.bias + layer.outputs],
-            ));
-        }
+        let tensors: Vec<(String, Vec<usize>, &[f32])> = match &self.representation {
+            Representation::Mlp(net) => net
+                .layers
+                .iter()
+                .enumerate()
+                .flat_map(|(l, layer)| {
+                    let fan_in = (layer.bias - layer.weight) / layer.outputs;
+                    [
+                        (weight_name(l, "kernel"), vec![fan_in, layer.outputs], &net.params[layer.weight..layer.bias]),
+                        (
+                            weight_name(l, "bias"),
+                            vec![layer.outputs],
+                            &net.params[layer.bias..layer.bias + layer.outputs],
+                        ),
+                    ]
+                })
+                .collect(),
+            Representation::Grid(g) => g.tensors(),
+        };
         crate::io::tensors::write_f32_tensors(&dir.join("weights.safetensors"), &tensors, &[("format", FORMAT)])?;
         let file = ModelFile {
             format: FORMAT.into(),
-            parameter_count: net.parameter_count(),
-            config: net.config.clone(),
+            representation: self.representation.kind().into(),
+            parameter_count: self.representation.parameter_count(),
+            config: self.representation.config().to_value(),
             domain: self.domain.clone(),
         };
         crate::io::json::write_json(&dir.join("config.json"), &file)
     }
 
-    /// Reads a model written by [`Self::save`]; errors name the file.
+    /// Reads a model written by [`Self::save`]; errors name the file, and a folder of another kind
+    /// (an appearance network's, say) is named as what it is.
     pub fn load(dir: &Path) -> Result<Model> {
         let config_path = dir.join("config.json");
-        let file: ModelFile = crate::io::json::read_json(&config_path)?;
-        if file.format != FORMAT {
-            return Err(Error::format(&config_path, format!("format is {:?}, expected {FORMAT:?}", file.format)));
+        if !config_path.exists() {
+            return Err(Error::format(dir, "not a representation model: it has no config.json"));
         }
-        file.config.validate().map_err(|e| Error::format(&config_path, e.to_string()))?;
-        let mut model =
-            Model::new(&file.config, file.domain, 0).map_err(|e| Error::format(&config_path, e.to_string()))?;
-        if model.domain.level_sd.is_empty() {
+        let value: serde_json::Value = crate::io::json::read_json(&config_path)?;
+        let format = value.get("format").and_then(|f| f.as_str()).map(str::to_owned);
+        if format.as_deref() != Some(FORMAT) {
+            let found = match (&format, value.get("architecture").and_then(|a| a.as_str())) {
+                (_, Some(arch)) => format!("an appearance network (RPNN) model, architecture {arch:?}"),
+                (Some(f), None) => format!("a file of format {f:?}"),
+                (None, None) => "a config.json without a format".to_string(),
+            };
+            return Err(Error::format(
+                &config_path,
+                format!("needs a representation model ({FORMAT:?}, train-repnet's output); this folder holds {found}"),
+            ));
+        }
+        let file: ModelFile = serde_json::from_value(value).map_err(|e| Error::format(&config_path, e.to_string()))?;
+        let config = match file.representation.as_str() {
+            "mlp" => RepresentationConfig::Mlp(
+                serde_json::from_value(file.config).map_err(|e| Error::format(&config_path, e.to_string()))?,
+            ),
+            grid::KIND => RepresentationConfig::Grid(
+                serde_json::from_value(file.config).map_err(|e| Error::format(&config_path, e.to_string()))?,
+            ),
+            other => {
+                return Err(Error::format(&config_path, format!("representation {other:?} is neither mlp nor grid")));
+            }
+        };
+        config.validate().map_err(|e| Error::format(&config_path, e.to_string()))?;
+        if file.domain.level_sd.is_empty() {
             return Err(Error::format(&config_path, "domain.level_sd is empty"));
         }
+        let mut model = Model::new(&config, file.domain, 0).map_err(|e| Error::format(&config_path, e.to_string()))?;
         let weights = dir.join("weights.safetensors");
-        let file = crate::io::tensors::TensorFile::open(&weights)?;
-        let net = &mut model.network;
-        for (l, layer) in net.layers.clone().iter().enumerate() {
-            let fan_in = (layer.bias - layer.weight) / layer.outputs;
-            file.read_into(
-                &weight_name(l, "kernel"),
-                &[fan_in, layer.outputs],
-                &mut net.params[layer.weight..layer.bias],
-            )?;
-            file.read_into(
-                &weight_name(l, "bias"),
-                &[layer.outputs],
-                &mut net.params[layer.bias..layer.bias + layer.outputs],
-            )?;
+        let tensors = crate::io::tensors::TensorFile::open(&weights)?;
+        match &mut model.representation {
+            Representation::Mlp(net) => {
+                for (l, layer) in net.layers.clone().iter().enumerate() {
+                    let fan_in = (layer.bias - layer.weight) / layer.outputs;
+                    tensors.read_into(
+                        &weight_name(l, "kernel"),
+                        &[fan_in, layer.outputs],
+                        &mut net.params[layer.weight..layer.bias],
+                    )?;
+                    tensors.read_into(
+                        &weight_name(l, "bias"),
+                        &[layer.outputs],
+                        &mut net.params[layer.bias..layer.bias + layer.outputs],
+                    )?;
+                }
+            }
+            Representation::Grid(g) => g.read_tensors(&tensors)?,
         }
-        if net.params.iter().any(|v| !v.is_finite()) {
+        if model.representation.params().iter().any(|v| !v.is_finite()) {
             return Err(Error::format(&weights, "weights are not all finite"));
         }
         Ok(model)

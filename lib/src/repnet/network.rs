@@ -206,6 +206,18 @@ impl Network {
     }
 
     pub fn backward_with(&self, params: &[f32], ws: &mut Workspace, n: usize, grad: &mut [f32]) {
+        self.backward_inner(params, ws, n, grad, false)
+    }
+
+    /// [`Self::backward_with`] that also leaves dLoss/dInput (n × E) in `ws.grad_a`: the gradient
+    /// a representation that computes the inputs (the feature grid) passes on. Only for networks
+    /// without skip connections (the input would have a second path).
+    pub fn backward_to_input(&self, params: &[f32], ws: &mut Workspace, n: usize, grad: &mut [f32]) {
+        assert!(self.layers.iter().all(|l| !l.skip), "backward_to_input: a network with skip connections");
+        self.backward_inner(params, ws, n, grad, true)
+    }
+
+    fn backward_inner(&self, params: &[f32], ws: &mut Workspace, n: usize, grad: &mut [f32], to_input: bool) {
         let e = self.encoding.size();
         let last = self.layers.len() - 1;
         for (l, layer) in self.layers.iter().enumerate().rev() {
@@ -224,13 +236,13 @@ impl Network {
             let wh_end = layer.weight + layer.inputs * layer.outputs;
             let (g_w, g_rest) = grad[layer.weight..layer.bias + layer.outputs].split_at_mut(layer.bias - layer.weight);
             let (g_wh, g_we) = g_w.split_at_mut(layer.inputs * layer.outputs);
-            let dx = if l > 0 { Some(&mut ws.grad_b[..n * layer.inputs]) } else { None };
+            let dx = if l > 0 || to_input { Some(&mut ws.grad_b[..n * layer.inputs]) } else { None };
             backward_raw(layer.inputs, layer.outputs, &params[layer.weight..wh_end], x, dy, n, dx, g_wh, Some(g_rest));
             if layer.skip {
                 // dW_e += encᵀ · dy (the encoding needs no gradient).
                 matmul(e, layer.outputs, n, g_we, layer.outputs, true, &ws.encoded, 1, e, dy, layer.outputs, 1);
             }
-            if l > 0 {
+            if l > 0 || to_input {
                 std::mem::swap(&mut ws.grad_a, &mut ws.grad_b);
             }
         }

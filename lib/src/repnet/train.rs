@@ -5,8 +5,7 @@
 //! A step splits its batch into one chunk per thread; each chunk runs its forward and backward pass
 //! into its own gradient buffer, and one parallel pass sums the buffers and applies Adam.
 
-use super::model::Model;
-use super::network::Workspace;
+use super::model::{Model, Representation, Scratch};
 use super::sampling::SamplePlan;
 use crate::nn::adam::Adam;
 use crate::rng::Pcg32;
@@ -217,18 +216,21 @@ pub fn learning_rate(max: f64, progress: f64, restarts: usize) -> f64 {
     min + 0.5 * (max - min) * (1.0 + (std::f64::consts::PI * t).cos())
 }
 
-/// Builds encoded inputs and targets for sample indices, from per-axis sin/cos tables.
+/// Builds the inputs and targets of sample indices: for the MLP its encoding, from per-axis sin/cos
+/// tables; for the grid its query.
 struct Sampler {
     dims: usize,
     shape: Vec<usize>,
     cells: usize,
     levels: usize,
     outputs: usize,
-    /// Per axis: for index i and variant v (0 centre, 1 −offset, 2 +offset), 1 + 2L values:
-    /// the position, then (sin, cos) per frequency.
+    /// MLP only: per axis, for index i and variant v (0 centre, 1 −offset, 2 +offset), 1 + 2L
+    /// values: the position, then (sin, cos) per frequency.
     tables: Vec<Vec<f32>>,
-    /// Per level: attenuation j·d + a.
+    /// MLP only: per level, attenuation j·d + a.
     attenuation: Vec<Vec<f32>>,
+    /// Per level: the SD per axis in normalised units.
+    sigma: Vec<Vec<f32>>,
     /// Normalised targets (level, cell, output).
     targets: Vec<f32>,
     samples: usize,
@@ -238,34 +240,40 @@ struct Sampler {
 impl Sampler {
     fn new(model: &Model, data: &GridData, super_sampling: bool) -> Sampler {
         let d = data.shape.len();
-        let enc = &model.network.encoding;
-        let l = enc.frequencies.len();
-        let tables = data
-            .shape
-            .iter()
-            .map(|&n| {
-                let mut t = Vec::with_capacity(n * 3 * (1 + 2 * l));
-                for i in 0..n {
-                    for off in [0.0, -SUPER_SAMPLE_OFFSET, SUPER_SAMPLE_OFFSET] {
-                        let p = ((i as f64 + 0.5 + off) / n as f64) as f32;
-                        t.push(p);
-                        for &w in &enc.frequencies {
-                            let (s, c) = (w * p as f64).sin_cos();
-                            t.push(s as f32);
-                            t.push(c as f32);
+        let (tables, attenuation, freqs) = match &model.representation {
+            Representation::Mlp(network) => {
+                let enc = &network.encoding;
+                let l = enc.frequencies.len();
+                let tables = data
+                    .shape
+                    .iter()
+                    .map(|&n| {
+                        let mut t = Vec::with_capacity(n * 3 * (1 + 2 * l));
+                        for i in 0..n {
+                            for off in [0.0, -SUPER_SAMPLE_OFFSET, SUPER_SAMPLE_OFFSET] {
+                                let p = ((i as f64 + 0.5 + off) / n as f64) as f32;
+                                t.push(p);
+                                for &w in &enc.frequencies {
+                                    let (s, c) = (w * p as f64).sin_cos();
+                                    t.push(s as f32);
+                                    t.push(c as f32);
+                                }
+                            }
                         }
-                    }
-                }
-                t
-            })
-            .collect();
-        let attenuation = (0..data.levels())
-            .map(|lv| {
-                let mut a = vec![0.0; d * l];
-                enc.attenuation(&model.level_sigma(lv), &mut a);
-                a
-            })
-            .collect();
+                        t
+                    })
+                    .collect();
+                let attenuation = (0..data.levels())
+                    .map(|lv| {
+                        let mut a = vec![0.0; d * l];
+                        enc.attenuation(&model.level_sigma(lv), &mut a);
+                        a
+                    })
+                    .collect();
+                (tables, attenuation, l)
+            }
+            Representation::Grid(_) => (Vec::new(), Vec::new(), 0),
+        };
         let o = data.outputs;
         let targets = data
             .values
@@ -283,14 +291,15 @@ impl Sampler {
             outputs: o,
             tables,
             attenuation,
+            sigma: (0..data.levels()).map(|lv| model.level_sigma(lv)).collect(),
             targets,
             samples,
-            freqs: l,
+            freqs,
         }
     }
 
-    /// Writes the encoding (E values) and the normalised target (O values) of sample `index`.
-    fn fill(&self, index: usize, enc: &mut [f32], target: &mut [f32]) {
+    /// Writes row `row`'s input and its normalised target (O values) for sample `index`.
+    fn fill(&self, rep: &Representation, scratch: &mut Scratch, row: usize, index: usize, target: &mut [f32]) {
         let d = self.dims;
         let (level, cell, corner) = if index < self.levels * self.cells {
             (index / self.cells, index % self.cells, None)
@@ -301,19 +310,38 @@ impl Sampler {
         let o = self.outputs;
         let t = (level * self.cells + cell) * o;
         target.copy_from_slice(&self.targets[t..t + o]);
-        let att = &self.attenuation[level];
-        let row = 1 + 2 * self.freqs;
+        let mut axis_index = [0usize; 3];
         let mut rest = cell;
         for a in (0..d).rev() {
-            let i = rest % self.shape[a];
+            axis_index[a] = rest % self.shape[a];
             rest /= self.shape[a];
-            let variant = corner.map_or(0, |c| 1 + ((c >> (d - 1 - a)) & 1));
-            let tab = &self.tables[a][(i * 3 + variant) * row..(i * 3 + variant + 1) * row];
-            enc[a] = tab[0];
-            for j in 0..self.freqs {
-                let k = att[j * d + a];
-                enc[d + 2 * d * j + a] = tab[1 + 2 * j] * k;
-                enc[d + 2 * d * j + d + a] = tab[2 + 2 * j] * k;
+        }
+        let variant = |a: usize| corner.map_or(0, |c| 1 + ((c >> (d - 1 - a)) & 1));
+        match scratch {
+            Scratch::Mlp(ws) => {
+                let e = d * (1 + 2 * self.freqs);
+                let enc = &mut ws.encoded[row * e..(row + 1) * e];
+                let att = &self.attenuation[level];
+                let width = 1 + 2 * self.freqs;
+                for a in 0..d {
+                    let at = (axis_index[a] * 3 + variant(a)) * width;
+                    let tab = &self.tables[a][at..at + width];
+                    enc[a] = tab[0];
+                    for j in 0..self.freqs {
+                        let k = att[j * d + a];
+                        enc[d + 2 * d * j + a] = tab[1 + 2 * j] * k;
+                        enc[d + 2 * d * j + d + a] = tab[2 + 2 * j] * k;
+                    }
+                }
+            }
+            Scratch::Grid(_) => {
+                let offsets = [0.0, -SUPER_SAMPLE_OFFSET, SUPER_SAMPLE_OFFSET];
+                let mut position = [0.0f32; 3];
+                for a in 0..d {
+                    let n = self.shape[a] as f64;
+                    position[a] = ((axis_index[a] as f64 + 0.5 + offsets[variant(a)]) / n) as f32;
+                }
+                rep.set_query(scratch, row, &position[..d], &self.sigma[level], &mut []);
             }
         }
     }
@@ -355,8 +383,59 @@ fn plan_indices(
     }
 }
 
+/// Adam over a feature grid's tables, whose gradient arrives as per-worker lists of rows: one dense
+/// buffer holds their sum, instead of one buffer per worker (the tables are most of the
+/// parameters, a step touches few of their rows). Every row steps, touched or not: lazy Adam,
+/// which steps only the touched rows, gave 3× the level-0 error of sphere5mm9 after 20 M samples
+/// (docs/repnet.md, section 5), as a row seen once then moves one step instead of coasting on its
+/// moments.
+struct TableOptimiser {
+    adam: Adam,
+    /// The summed gradient of the rows touched this step (zero elsewhere).
+    gradient: Vec<f32>,
+    touched: Vec<u32>,
+    is_touched: Vec<bool>,
+}
+
+impl TableOptimiser {
+    fn new(grid: &super::grid::FeatureGrid, dense: &Adam) -> Self {
+        let mut adam = Adam::new(grid.decoder_offset, dense.learning_rate);
+        (adam.beta2, adam.epsilon) = (dense.beta2, dense.epsilon);
+        TableOptimiser {
+            adam,
+            gradient: vec![0.0; grid.decoder_offset],
+            touched: Vec::new(),
+            is_touched: vec![false; grid.table_rows()],
+        }
+    }
+
+    /// Sums the workers' lists in worker order (so the sums do not depend on the threads) and
+    /// steps.
+    fn step<'a>(&mut self, grid: &mut super::grid::FeatureGrid, workers: impl Iterator<Item = &'a Scratch>, lr: f64) {
+        let f = grid.config.encoding.features_per_level;
+        for scratch in workers {
+            let Scratch::Grid(ws) = scratch else { unreachable!("a grid's worker holds a grid workspace") };
+            for (&row, values) in ws.table_rows.iter().zip(ws.table_grads.chunks_exact(f)) {
+                if !std::mem::replace(&mut self.is_touched[row as usize], true) {
+                    self.touched.push(row);
+                }
+                for (g, &v) in self.gradient[row as usize * f..(row as usize + 1) * f].iter_mut().zip(values) {
+                    *g += v;
+                }
+            }
+        }
+        let tables = grid.decoder_offset;
+        self.adam.step_summed(&mut grid.params[..tables], &[&self.gradient], lr);
+        for &row in &self.touched {
+            self.is_touched[row as usize] = false;
+            self.gradient[row as usize * f..(row as usize + 1) * f].fill(0.0);
+        }
+        self.touched.clear();
+    }
+}
+
 struct Worker {
-    ws: Workspace,
+    ws: Scratch,
     grad: Vec<f32>,
     target: Vec<f32>,
     loss: f64,
@@ -454,7 +533,7 @@ pub fn train(
     if data.shape != model.domain.shape || data.outputs != model.outputs() || data.level_sd != model.domain.level_sd {
         return Err(Error::invalid("training data and model disagree in shape, outputs or levels"));
     }
-    let config = model.network.config.clone();
+    let config = model.training();
     let sampler = Sampler::new(model, data, config.super_sampling);
     if sampler.samples > u32::MAX as usize {
         let n = sampler.samples;
@@ -491,18 +570,25 @@ pub fn train(
     // gradients are summed in the same order (and the weights come out the same) on any machine.
     let chunks = (batch / 16).clamp(1, MAX_CHUNKS);
     let chunk = batch.div_ceil(chunks);
-    let e = model.network.encoding.size();
     let o = model.outputs();
-    let p = model.network.parameter_count();
+    let dense = model.representation.dense_parameters();
     let mut workers: Vec<Worker> = (0..chunks)
         .map(|_| Worker {
-            ws: model.network.workspace(chunk),
-            grad: vec![0.0; p],
+            ws: model.representation.workspace(chunk),
+            grad: vec![0.0; dense.len()],
             target: vec![0.0; chunk * o],
             loss: 0.0,
         })
         .collect();
-    let mut adam = Adam::new(p, config.learning_rate);
+    let mut adam = Adam::new(dense.len(), config.learning_rate);
+    adam.beta2 = config.beta2;
+    adam.epsilon = config.epsilon;
+    let mut tables = match &model.representation {
+        Representation::Grid(g) => Some(TableOptimiser::new(g, &adam)),
+        Representation::Mlp(_) => None,
+    };
+    let p = model.representation.parameter_count();
+    let mut sorted_batch: Vec<u32> = Vec::new();
     let all_cells: Vec<usize> = (0..data.cells()).collect();
     let eval_cells = subsample(&all_cells, options.eval_cells, options.seed, 2);
     if let Some(region) = &options.eval_region
@@ -564,7 +650,17 @@ pub fn train(
             if let Some(b) = sample_budget {
                 hi = hi.min(lo + (b - samples) as usize);
             }
-            let indices = &order[lo..hi];
+            let indices: &[u32] = if tables.is_some() {
+                // A grid's batch in index order (level, then cell): neighbouring samples read and
+                // update neighbouring table rows, which keeps the gathers and the gradient sums in
+                // cache. The batch's gradient is the same sum in another (fixed) order.
+                sorted_batch.clear();
+                sorted_batch.extend_from_slice(&order[lo..hi]);
+                sorted_batch.sort_unstable();
+                &sorted_batch
+            } else {
+                &order[lo..hi]
+            };
             let m = hi - lo;
             let scale = 2.0 / (m * o) as f32;
             workers.par_iter_mut().enumerate().for_each(|(k, w)| {
@@ -574,33 +670,37 @@ pub fn train(
                 w.loss = 0.0;
                 if rows == 0 {
                     w.grad.fill(0.0);
+                    if let Scratch::Grid(ws) = &mut w.ws {
+                        ws.table_rows.clear();
+                        ws.table_grads.clear();
+                    }
                     return;
                 }
+                let rep = &model.representation;
                 for (r, &idx) in indices[a..b].iter().enumerate() {
-                    sampler.fill(
-                        idx as usize,
-                        &mut w.ws.encoded[r * e..(r + 1) * e],
-                        &mut w.target[r * o..(r + 1) * o],
-                    );
+                    sampler.fill(rep, &mut w.ws, r, idx as usize, &mut w.target[r * o..(r + 1) * o]);
                 }
-                model.network.forward(&mut w.ws, rows);
-                let y = &w.ws.activations.last().unwrap()[..rows * o];
+                rep.forward(&mut w.ws, rows);
+                let (y, dy) = rep.output_and_gradient(&mut w.ws, rows);
                 let mut loss = 0.0f64;
-                for ((g, &yv), &t) in w.ws.grad_a[..rows * o].iter_mut().zip(y).zip(&w.target[..rows * o]) {
+                for ((g, &yv), &t) in dy.iter_mut().zip(y).zip(&w.target[..rows * o]) {
                     let diff = yv - t;
                     loss += (diff * diff) as f64;
                     *g = scale * diff;
                 }
                 w.loss = loss;
                 w.grad.fill(0.0);
-                model.network.backward(&mut w.ws, rows, &mut w.grad);
+                rep.backward_training(&mut w.ws, rows, &mut w.grad);
             });
             let step_loss = workers.iter().map(|w| w.loss).sum::<f64>() / (m * o) as f64;
             if !step_loss.is_finite() {
                 return Err(Error::invalid(format!("training diverged at step {step} (loss {step_loss})")));
             }
             let grads: Vec<&[f32]> = workers.iter().map(|w| w.grad.as_slice()).collect();
-            adam.step_summed(&mut model.network.params, &grads, lr);
+            adam.step_summed(&mut model.representation.params_mut()[dense.clone()], &grads, lr);
+            if let (Some(tables), Representation::Grid(grid)) = (&mut tables, &mut model.representation) {
+                tables.step(grid, workers.iter().map(|w| &w.ws), lr);
+            }
             loss_sum += step_loss;
             loss_steps += 1;
             step += 1;
@@ -769,8 +869,8 @@ mod tests {
             output_names: vec!["a".into(), "b".into()],
             source: "test".into(),
         };
-        let mut model = Model::new(&config, domain, 1).unwrap();
-        model.network.params.fill(0.0);
+        let mut model = Model::new(&config.into(), domain, 1).unwrap();
+        model.representation.params_mut().fill(0.0);
         let m = level_metrics(&model, &data, 0, &[0, 1]);
         // Squared errors: cell 0 (0, 0.01), cell 1 (0.25, 0.25).
         let (mse0, mse1): (f64, f64) = (0.01 / 2.0, 0.25);
