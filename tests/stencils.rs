@@ -392,8 +392,13 @@ fn bad_input_fails_cleanly_and_writes_nothing() {
     let mut args = base(&p);
     args[1] = "repnet".into();
     run(args.clone(), "--model");
+    let mut appearance = args.clone();
     args.extend(["--model".into(), s(&d.join("nomodel")).into()]);
     run(args, "nomodel");
+    // An appearance network's folder where a representation belongs: named as what it is.
+    let rpnn = common::repo_root().join("data/models/m34");
+    appearance.extend(["--model".into(), s(&rpnn).into()]);
+    run(appearance, "m34/config.json: needs a representation model");
     // gauss without, or with a bad, pyramid.
     let mut args = base(&p);
     args[1] = "gauss".into();
