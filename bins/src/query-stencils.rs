@@ -4,7 +4,10 @@ use clap::{Parser, ValueEnum};
 use printvol::log::{Log, run_tool};
 use printvol::materials::Materials;
 use printvol::repnet::RepnetStencils;
-use printvol::stencil::{self, BoxStencils, GaussStencils, StencilFiles, StencilOutput, StencilSource};
+use printvol::stencil::{
+    self, BoxStencils, COMPACT_DEFAULT_QUALITY, CompactGaussStencils, GaussStencils, StencilFiles, StencilOutput,
+    StencilSource,
+};
 use printvol::volume::Volume;
 use printvol::{Error, Result};
 use printvol_bins::{MaterialsArg, QuietArg, ShardArg, refuse_output_over_input};
@@ -20,6 +23,9 @@ enum Source {
     Box,
     /// Config B: the Gaussian pyramid of blur-pyramid at the cell centres (trilinear, clamped).
     Gauss,
+    /// Config B without a pyramid file: the same cells from a compact pyramid built here from the
+    /// volume (levels at the resolution their blur allows, only where the stencils look).
+    GaussCompact,
     /// Config C: the representation networks of train-repnet volume (needs --model).
     Repnet,
 }
@@ -36,6 +42,10 @@ enum Source {
 /// at the cell's centre by trilinear interpolation (for even k the centre is a voxel corner: the
 /// mean of the 2×2×2 voxels around it); centres outside the volume are clamped to the nearest
 /// edge voxel (thesis §3.2).
+/// gauss-compact: the same cells without a pyramid file. Builds in memory, from the volume, each
+/// level l ≥ 1 on nodes 2^(l−1−Q) voxels apart (at least 1; --quality Q) and only in the blocks
+/// of 8³ nodes these positions' stencils read. Levels at one voxel are exact (up to f32 sums),
+/// the coarser ones interpolated by Catmull–Rom cubics; level 0 comes from the labels.
 ///
 /// Writes PREFIX_stencils.npy float32 (N, 3, 9, 9, 3, 6, 2), PREFIX_positions.npy int32 (N, 3)
 /// (z, y, x) and last PREFIX_out_shape.npy int64 (3,), the volume's shape (z, y, x).
@@ -50,8 +60,9 @@ enum Source {
 #[derive(Parser)]
 #[command(name = "query-stencils", version, verbatim_doc_comment)]
 struct Args {
-    /// box (Config A), gauss (Config B, needs --pyramid) or repnet (Config C, needs --model).
-    #[arg(long, value_enum, value_name = "box|gauss|repnet")]
+    /// box (Config A), gauss (Config B, needs --pyramid), gauss-compact (Config B from the volume
+    /// alone) or repnet (Config C, needs --model).
+    #[arg(long, value_enum, value_name = "box|gauss|gauss-compact|repnet")]
     source: Source,
 
     /// Input volume: *_discrete_volume.gz, .npy (uint8, z y x) with its .json sidecar, or .vdb.
@@ -68,6 +79,12 @@ struct Args {
     /// Gaussian pyramid of blur-pyramid, float32 (3, 9, z, y, x, 2); for --source gauss.
     #[arg(long, value_name = "P.npy")]
     pyramid: Option<PathBuf>,
+
+    /// For --source gauss-compact: level l ≥ 1 (SD 2^(l−1) voxels) is stored on nodes
+    /// SD/2^Q apart (at least one voxel) and interpolated; higher is closer to the full pyramid
+    /// and larger (README "At print size").
+    #[arg(long, value_name = "Q", value_parser = clap::value_parser!(u32).range(0..=7))]
+    quality: Option<u32>,
 
     /// Representation networks for --source repnet: DIR/0, DIR/1, DIR/2 (train-repnet volume
     /// --channel 0, 1, 2) or one model at DIR trained with --channel all.
@@ -96,8 +113,11 @@ fn run(args: &Args) -> Result<()> {
     if args.source != Source::Repnet && args.model.is_some() {
         return Err(Error::invalid("--model is only used by --source repnet"));
     }
-    if args.source == Source::Box && args.pyramid.is_some() {
+    if matches!(args.source, Source::Box | Source::GaussCompact) && args.pyramid.is_some() {
         return Err(Error::invalid("--pyramid is only used by --source gauss"));
+    }
+    if args.source != Source::GaussCompact && args.quality.is_some() {
+        return Err(Error::invalid("--quality is only used by --source gauss-compact"));
     }
     let to_stdout = args.output.as_os_str() == "-";
     if to_stdout && std::io::stdout().is_terminal() {
@@ -127,6 +147,18 @@ fn run(args: &Args) -> Result<()> {
                 Error::invalid("--source gauss needs --pyramid P.npy (from blur-pyramid --kernel gauss)")
             })?;
             Box::new(GaussStencils::load(path, volume.shape)?)
+        }
+        Source::GaussCompact => {
+            let quality = args.quality.unwrap_or(COMPACT_DEFAULT_QUALITY);
+            let source = CompactGaussStencils::new(&volume, &materials, &positions, quality)?;
+            let bytes = source.table_bytes().unwrap_or(0);
+            log.event(
+                "pyramid",
+                json!({"quality": quality, "bytes": bytes,
+                "bytes_per_voxel": bytes as f64 / volume.len() as f64, "levels": source.summary(),
+                "seconds": start.elapsed().as_secs_f64()}),
+            );
+            Box::new(source)
         }
         Source::Repnet => {
             let dir = args.model.as_ref().ok_or_else(|| {
@@ -164,6 +196,7 @@ fn run(args: &Args) -> Result<()> {
     let source_name = match args.source {
         Source::Box => "box",
         Source::Gauss => "gauss",
+        Source::GaussCompact => "gauss-compact",
         Source::Repnet => "repnet",
     };
     log.event(
@@ -171,6 +204,8 @@ fn run(args: &Args) -> Result<()> {
         json!({"source": source_name, "volume": args.volume, "n": positions.len(),
                "shard": args.shard.shard.map(|s| s.to_string()), "total": total, "out_shape": volume.shape,
                "prepare_s": prepare_s, "query_and_write_s": query_s, "table_bytes": source.table_bytes(),
+               "table_bytes_per_voxel": source.table_bytes().map(|b| b as f64 / volume.len() as f64),
+               "peak_rss_mib": printvol::log::peak_rss_mib(),
                "voxels_per_s": positions.len() as f64 / query_s.max(1e-9),
                "output": if to_stdout { PathBuf::from("-") } else { files.stencils }}),
     );

@@ -3,5 +3,6 @@
 //! the 9-level blur pyramid built from them.
 
 pub mod box_sum;
+pub mod compact_pyramid;
 pub mod pyramid;
 pub mod separable;

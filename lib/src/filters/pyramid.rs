@@ -24,7 +24,7 @@ use std::path::PathBuf;
 pub const LEVELS: usize = 9;
 
 /// (σs, σa) per channel: the six outputs of the pyramid per voxel.
-const OUTPUTS: usize = 2 * CHANNELS;
+pub const OUTPUTS: usize = 2 * CHANNELS;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -59,16 +59,16 @@ pub fn box_size(level: usize) -> usize {
 }
 
 /// The fields that are filtered and how the six outputs combine them (linear).
-struct Basis {
+pub(crate) struct Basis {
     /// Labels whose indicator is a field; empty when the coefficient fields are filtered directly.
-    labels: Vec<u8>,
+    pub(crate) labels: Vec<u8>,
     /// `weights[f][o]`: contribution of filtered field f to output o = 2·channel + (0 σs | 1 σa).
-    weights: Vec<[f64; OUTPUTS]>,
+    pub(crate) weights: Vec<[f64; OUTPUTS]>,
 }
 
 impl Basis {
     /// `counts_only`: the box pyramid needs label indicators (it counts labels) whatever their number.
-    fn for_volume(volume: &Volume, materials: &Materials, counts_only: bool) -> Basis {
+    pub(crate) fn for_volume(volume: &Volume, materials: &Materials, counts_only: bool) -> Basis {
         let present = volume.labels_present();
         let coefficients = |label: u8| -> [f64; OUTPUTS] {
             std::array::from_fn(|o| {
@@ -89,7 +89,7 @@ impl Basis {
     }
 
     /// Field `f` before filtering.
-    fn field(&self, f: usize, volume: &Volume, materials: &Materials) -> Vec<f64> {
+    pub(crate) fn field(&self, f: usize, volume: &Volume, materials: &Materials) -> Vec<f64> {
         if let Some(&label) = self.labels.get(f) {
             volume.labels.par_iter().map(|&l| (l == label) as u8 as f64).collect()
         } else {

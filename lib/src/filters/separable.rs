@@ -23,11 +23,13 @@ pub enum Boundary {
     Zero,
 }
 
-/// A linear operator along one axis: out[i] = Σ_k matrix[i][k] · in[k].
+/// A linear operator along one axis: out[i] = Σ_k matrix[i][k] · in[k], from n voxels to `rows`
+/// outputs (n for a filter, fewer for a filter sampled at some positions).
 #[derive(Debug, Clone)]
 pub struct AxisOperator {
     n: usize,
-    /// Row-major n × n.
+    rows: usize,
+    /// Row-major rows × n.
     matrix: Vec<f64>,
     /// Row blocks `(i0, i1, k0, k1)`: rows i0..i1 have their non-zeros within columns k0..k1.
     blocks: Vec<(usize, usize, usize, usize)>,
@@ -138,18 +140,41 @@ impl AxisOperator {
                 row[k as usize] += w;
             }
         }
-        let block = (kernel.len()).clamp(8, 64);
-        let blocks = (0..n)
+        Self::from_matrix(n, n, matrix, kernel.len())
+    }
+
+    /// Wraps a row-major rows × n matrix, cut into row blocks of about `band` rows (the kernel's
+    /// width) that skip the zero columns.
+    fn from_matrix(n: usize, rows: usize, matrix: Vec<f64>, band: usize) -> Self {
+        let block = band.clamp(8, 64);
+        let blocks = (0..rows)
             .step_by(block)
             .map(|i0| {
-                let i1 = (i0 + block).min(n);
+                let i1 = (i0 + block).min(rows);
                 let row = |i: usize| &matrix[i * n..(i + 1) * n];
-                let k0 = (i0..i1).filter_map(|i| row(i).iter().position(|&w| w != 0.0)).min().unwrap_or(i0);
+                let k0 = (i0..i1).filter_map(|i| row(i).iter().position(|&w| w != 0.0)).min().unwrap_or(i0.min(n));
                 let k1 = (i0..i1).filter_map(|i| row(i).iter().rposition(|&w| w != 0.0)).max().map_or(k0, |k| k + 1);
                 (i0, i1, k0, k1)
             })
             .collect();
-        AxisOperator { n, matrix, blocks }
+        AxisOperator { n, rows, matrix, blocks }
+    }
+
+    /// The Gaussian blur of SD `sigma` voxels with the nearest-edge boundary, evaluated only at
+    /// the voxel coordinates `positions`, which may lie outside 0..n (there it is the blur of the
+    /// edge-extended field): a positions.len() × n operator. Row i equals row `positions[i]` of
+    /// [`Self::gaussian`] where that is inside the axis. Errors as [`gaussian_radius`].
+    pub fn gaussian_at(n: usize, sigma: f64, truncate: f64, positions: &[i64]) -> Result<Self> {
+        assert!(n > 0 && !positions.is_empty(), "axis and positions must be non-empty");
+        let kernel = gaussian_kernel(sigma, truncate)?;
+        let r = (kernel.len() / 2) as i64;
+        let mut matrix = vec![0.0; positions.len() * n];
+        for (row, &p) in matrix.chunks_exact_mut(n).zip(positions) {
+            for (j, &w) in kernel.iter().enumerate() {
+                row[(p + j as i64 - r).clamp(0, n as i64 - 1) as usize] += w;
+            }
+        }
+        Ok(Self::from_matrix(n, positions.len(), matrix, kernel.len()))
     }
 
     /// Gaussian blur of SD `sigma` voxels (identity for σ = 0); errors as [`gaussian_radius`].
@@ -157,8 +182,14 @@ impl AxisOperator {
         Ok(Self::from_correlation(n, &gaussian_kernel(sigma, truncate)?, boundary))
     }
 
+    /// Voxels in (the axis it applies to).
     pub fn len(&self) -> usize {
         self.n
+    }
+
+    /// Values out.
+    pub fn rows(&self) -> usize {
+        self.rows
     }
 
     pub fn is_empty(&self) -> bool {
@@ -166,6 +197,7 @@ impl AxisOperator {
     }
 
     pub fn weight(&self, i: usize, k: usize) -> f64 {
+        assert!(i < self.rows && k < self.n, "weight ({i}, {k}) of a {} × {} operator", self.rows, self.n);
         self.matrix[i * self.n + k]
     }
 }
@@ -176,13 +208,15 @@ struct SharedMut(*mut f64);
 unsafe impl Send for SharedMut {}
 unsafe impl Sync for SharedMut {}
 
-/// Applies `op` along `axis` (0 = z, 1 = y, 2 = x) of a C-order (z, y, x) field into `out`.
+/// Applies `op` along `axis` (0 = z, 1 = y, 2 = x) of a C-order (z, y, x) field of `shape` into
+/// `out`, whose shape is `shape` with that axis `op.rows()` long.
 pub fn apply_axis(input: &[f64], out: &mut [f64], shape: [usize; 3], axis: usize, op: &AxisOperator) {
     let [nz, ny, nx] = shape;
     assert_eq!(input.len(), nz * ny * nx);
-    assert_eq!(out.len(), input.len());
     assert_eq!(op.n, shape[axis], "operator length does not match axis {axis}");
+    assert_eq!(out.len(), input.len() / op.n * op.rows, "output length for axis {axis}");
     let n = op.n;
+    let rows_out = op.rows;
     let m = op.matrix.as_ptr() as usize;
     let src = input.as_ptr() as usize;
     let dst = SharedMut(out.as_mut_ptr());
@@ -210,8 +244,8 @@ pub fn apply_axis(input: &[f64], out: &mut [f64], shape: [usize; 3], axis: usize
                             1,
                             n as isize,
                             0.0,
-                            { dst }.0.add(r0 * nx + i0),
-                            nx as isize,
+                            { dst }.0.add(r0 * rows_out + i0),
+                            rows_out as isize,
                             1,
                         );
                     }
@@ -221,7 +255,7 @@ pub fn apply_axis(input: &[f64], out: &mut [f64], shape: [usize; 3], axis: usize
         1 => {
             // For each z: out[i, x] = Σ_k M[i, k] · in[k, x].
             (0..nz).into_par_iter().for_each(|z| {
-                let base = z * ny * nx;
+                let (base, base_out) = (z * ny * nx, z * rows_out * nx);
                 for &(i0, i1, k0, k1) in &op.blocks {
                     unsafe {
                         matrixmultiply::dgemm(
@@ -236,7 +270,7 @@ pub fn apply_axis(input: &[f64], out: &mut [f64], shape: [usize; 3], axis: usize
                             nx as isize,
                             1,
                             0.0,
-                            { dst }.0.add(base + i0 * nx),
+                            { dst }.0.add(base_out + i0 * nx),
                             nx as isize,
                             1,
                         );
@@ -278,12 +312,23 @@ pub fn apply_axis(input: &[f64], out: &mut [f64], shape: [usize; 3], axis: usize
 }
 
 /// Applies one operator per axis (z, y, x) in turn; `field` holds the result, `scratch` is reused.
-pub fn apply_separable(field: &mut Vec<f64>, scratch: &mut Vec<f64>, shape: [usize; 3], ops: [&AxisOperator; 3]) {
-    scratch.resize(field.len(), 0.0);
+/// Returns the result's shape: `shape` with each axis `rows()` of its operator long.
+pub fn apply_separable(
+    field: &mut Vec<f64>,
+    scratch: &mut Vec<f64>,
+    shape: [usize; 3],
+    ops: [&AxisOperator; 3],
+) -> [usize; 3] {
+    let mut shape = shape;
     for (axis, op) in ops.iter().enumerate() {
+        let mut out_shape = shape;
+        out_shape[axis] = op.rows;
+        scratch.resize(out_shape.iter().product(), 0.0);
         apply_axis(field, scratch, shape, axis, op);
         std::mem::swap(field, scratch);
+        shape = out_shape;
     }
+    shape
 }
 
 #[cfg(test)]
@@ -335,6 +380,49 @@ mod tests {
                             }
                         }
                     }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_sampled_gaussian_is_the_blur_of_the_edge_extended_field_at_its_positions() {
+        let shape = [6, 7, 11];
+        let field: Vec<f64> = (0..6 * 7 * 11).map(|i| ((i * 29 % 13) as f64).cos()).collect();
+        for sigma in [1.0, 2.0, 16.0] {
+            let kernel = gaussian_kernel(sigma, 4.0).unwrap();
+            let positions: [Vec<i64>; 3] = [vec![-1, 0, 2, 5, 7], vec![-3, 3, 9], vec![-2, 0, 1, 4, 10, 12]];
+            let ops: [AxisOperator; 3] =
+                std::array::from_fn(|a| AxisOperator::gaussian_at(shape[a], sigma, 4.0, &positions[a]).unwrap());
+            let (mut out, mut scratch) = (field.clone(), Vec::new());
+            let out_shape = apply_separable(&mut out, &mut scratch, shape, [&ops[0], &ops[1], &ops[2]]);
+            assert_eq!(out_shape, [5, 3, 6]);
+            // Direct: the separable sum over the clamped (edge-extended) field.
+            let r = (kernel.len() / 2) as i64;
+            let clamp = |v: i64, n: usize| v.clamp(0, n as i64 - 1) as usize;
+            for (iz, &pz) in positions[0].iter().enumerate() {
+                for (iy, &py) in positions[1].iter().enumerate() {
+                    for (ix, &px) in positions[2].iter().enumerate() {
+                        let mut want = 0.0;
+                        for (jz, wz) in kernel.iter().enumerate() {
+                            for (jy, wy) in kernel.iter().enumerate() {
+                                for (jx, wx) in kernel.iter().enumerate() {
+                                    let z = clamp(pz + jz as i64 - r, 6);
+                                    let y = clamp(py + jy as i64 - r, 7);
+                                    let x = clamp(px + jx as i64 - r, 11);
+                                    want += wz * wy * wx * field[(z * 7 + y) * 11 + x];
+                                }
+                            }
+                        }
+                        let got = out[(iz * 3 + iy) * 6 + ix];
+                        assert!((got - want).abs() < 1e-12, "σ {sigma} at ({pz}, {py}, {px}): {got} vs {want}");
+                    }
+                }
+            }
+            let square = AxisOperator::gaussian(11, sigma, 4.0, Boundary::Nearest).unwrap();
+            for (i, &p) in positions[2].iter().enumerate().filter(|(_, p)| (0..11).contains(*p)) {
+                for k in 0..11 {
+                    assert!((ops[2].weight(i, k) - square.weight(p as usize, k)).abs() < 1e-15);
                 }
             }
         }

@@ -57,17 +57,33 @@ impl GaussStencils {
     /// The taps of cell `i` of an axis of `n` voxels, `stride` values apart, with `cells` cells at
     /// `level` around `centre`.
     fn tap(centre: usize, cells: usize, n: usize, stride: usize, level: usize, i: usize) -> Tap {
-        let k = kernel(level);
-        // Voxel v's centre is at v; the cell [s, s + k) has its centre at s + k/2 − 1/2.
-        let first = level_start(centre as i64, cells, level) + i as i64 * k;
-        let p = (first as f64 + 0.5 * k as f64 - 0.5).clamp(0.0, (n - 1) as f64);
-        let lo = p.floor() as usize;
-        let w = p - lo as f64;
-        if w == 0.0 {
-            Tap { n: 1, offset: [lo * stride, 0], w: [1.0, 0.0] }
-        } else {
-            Tap { n: 2, offset: [lo * stride, (lo + 1).min(n - 1) * stride], w: [1.0 - w, w] }
-        }
+        let taps = cell_taps(centre, cells, n, level, i);
+        Tap { n: taps.count, offset: taps.voxel.map(|v| v * stride), w: taps.weight }
+    }
+}
+
+/// The voxels along one axis whose values a cell's sample interpolates, and their weights.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct CellTaps {
+    /// 1 (the centre is a voxel centre, or clamped onto one) or 2.
+    pub count: usize,
+    pub voxel: [usize; 2],
+    pub weight: [f64; 2],
+}
+
+/// The taps of cell `i` of the `cells` cells of `level` around `centre` on an axis of `n` voxels:
+/// the cell's centre clamped to the edge voxels' centres, then linear interpolation.
+pub(super) fn cell_taps(centre: usize, cells: usize, n: usize, level: usize, i: usize) -> CellTaps {
+    let k = kernel(level);
+    // Voxel v's centre is at v; the cell [s, s + k) has its centre at s + k/2 − 1/2.
+    let first = level_start(centre as i64, cells, level) + i as i64 * k;
+    let p = (first as f64 + 0.5 * k as f64 - 0.5).clamp(0.0, (n - 1) as f64);
+    let lo = p.floor() as usize;
+    let w = p - lo as f64;
+    if w == 0.0 {
+        CellTaps { count: 1, voxel: [lo, 0], weight: [1.0, 0.0] }
+    } else {
+        CellTaps { count: 2, voxel: [lo, (lo + 1).min(n - 1)], weight: [1.0 - w, w] }
     }
 }
 

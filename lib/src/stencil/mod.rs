@@ -21,6 +21,10 @@
 //!   centre (the mean of the 2 × 2 × 2 voxels around it); at k = 1 the centre is a voxel centre
 //!   and the sample is that voxel. Centres outside the volume are clamped per axis to the nearest
 //!   edge voxel's centre (thesis §3.2), before interpolating;
+//! - [`CompactGaussStencils`] (Config B, `--source gauss-compact`): the same cells from a pyramid
+//!   built in memory from the volume at the resolution each level's blur allows and only where
+//!   the given positions' stencils look (exact at the levels stored at full resolution, cubic
+//!   interpolation at the coarser ones; see its module);
 //! - [`RepnetStencils`](crate::repnet::RepnetStencils) (Config C, `--source repnet`, in the
 //!   representation module, which depends on this one): the representation networks of the three
 //!   channels at the cells' centres with each level's attenuation (see its module).
@@ -32,10 +36,12 @@
 
 mod boxes;
 mod gauss;
+mod gauss_compact;
 mod read;
 
 pub use boxes::BoxStencils;
 pub use gauss::GaussStencils;
+pub use gauss_compact::{CompactGaussStencils, DEFAULT_QUALITY as COMPACT_DEFAULT_QUALITY};
 pub use read::StencilReader;
 
 use crate::filters::pyramid::LEVELS;

@@ -1,0 +1,283 @@
+//! The Gaussian pyramid of Config B at the resolution each level's blur allows, and only where
+//! the stencils look (issue 13: the full pyramid is 216 B per voxel).
+//!
+//! Level l ≥ 1 (SD 2^(l−1) voxels) is the blurred (σs, σa) of the three channels on a grid of
+//! nodes [`level_stride`] = 2^(l−1−q) voxels apart (SD/2^q, half that from level 5 on, at least
+//! 1) for a quality q, kept only in the
+//! blocks of [`BLOCK`]³ nodes that the caller marked (those its queries read). Node j of an axis
+//! sits at voxel coordinate (j − 1)·stride, so an axis of n voxels has (n − 1)/stride + 4 nodes:
+//! one before the first voxel and two after the last, what cubic interpolation needs anywhere in
+//! [0, n − 1]. Nodes outside the volume hold the blur of the edge-extended field (the pyramid's
+//! nearest-edge boundary). The values are the blur *before* the full pyramid's border reset: the
+//! reader drops the face voxels itself (`stencil::CompactGaussStencils`). Level 0 is not stored
+//! (it is the labels' coefficients).
+//!
+//! Each level is built from the label indicators like `pyramid::build_pyramid`, with the blur
+//! evaluated only at the nodes (`AxisOperator::gaussian_at`), so a coarse level costs a fraction
+//! of a full-resolution one; the six outputs are summed over the fields in f32 (at most five
+//! terms, about 2 ulp against the full pyramid's single rounding from f64).
+
+use crate::filters::pyramid::{Basis, LEVELS, OUTPUTS, PyramidSettings, gaussian_sd};
+use crate::filters::separable::{AxisOperator, apply_separable};
+use crate::materials::Materials;
+use crate::volume::Volume;
+use crate::{Error, Result};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Nodes per block edge.
+pub const BLOCK: usize = 8;
+const BLOCK_NODES: usize = BLOCK * BLOCK * BLOCK;
+/// Table entry of a block that is not stored.
+const ABSENT: u32 = u32::MAX;
+
+/// The first level whose nodes are one quality step finer: from SD 16 voxels on, the grids are
+/// small (under 3 B per voxel) and the relative error at the same SD/stride is larger (the five
+/// test volumes, README "At print size").
+pub const FINER_FROM_LEVEL: usize = 5;
+
+/// Voxels between the nodes of level `level` ≥ 1 at quality `quality`: SD/2^quality =
+/// 2^(level − 1 − quality), and half that from [`FINER_FROM_LEVEL`] on; at least 1.
+pub fn level_stride(level: usize, quality: u32) -> usize {
+    let finer = (level >= FINER_FROM_LEVEL) as i64;
+    1 << (level as i64 - 1 - quality as i64 - finer).clamp(0, 30)
+}
+
+/// One level's node grid: which blocks are stored, and their values.
+pub struct SampledLevel {
+    stride: usize,
+    nodes: [usize; 3],
+    blocks: [usize; 3],
+    /// Per block (z, y, x order): its slot in `values`, or [`ABSENT`].
+    table: Vec<u32>,
+    /// Per stored block, its nodes in (z, y, x) order, each with the six outputs
+    /// (σs, σa of channel 0, 1, 2).
+    values: Vec<f32>,
+    /// Marks while the layout is being collected.
+    marks: Vec<AtomicBool>,
+}
+
+/// What was stored, per level, for the log.
+#[derive(Debug, Clone, Serialize)]
+pub struct LevelSummary {
+    pub level: usize,
+    pub sd_voxels: f64,
+    pub stride_voxels: usize,
+    pub nodes_zyx: [usize; 3],
+    pub blocks_stored: usize,
+    pub blocks_total: usize,
+    pub bytes: usize,
+}
+
+impl SampledLevel {
+    fn new(shape: [usize; 3], stride: usize) -> Result<Self> {
+        let nodes = shape.map(|n| (n - 1) / stride + 4);
+        let blocks = nodes.map(|n| n.div_ceil(BLOCK));
+        let count = blocks.iter().try_fold(1usize, |a, &b| a.checked_mul(b));
+        let count = count.filter(|&c| c < ABSENT as usize).ok_or_else(|| {
+            Error::invalid(format!("a volume of shape {shape:?} has too many blocks for a compact pyramid"))
+        })?;
+        crate::limits::check_bytes("the compact pyramid's block table", count as u128 * 5)?;
+        Ok(SampledLevel {
+            stride,
+            nodes,
+            blocks,
+            table: vec![ABSENT; count],
+            values: Vec::new(),
+            marks: (0..count).map(|_| AtomicBool::new(false)).collect(),
+        })
+    }
+
+    pub fn stride(&self) -> usize {
+        self.stride
+    }
+
+    /// Nodes per axis (z, y, x).
+    pub fn nodes(&self) -> [usize; 3] {
+        self.nodes
+    }
+
+    /// The voxel coordinate of node `j` on an axis.
+    pub fn node_position(&self, j: usize) -> i64 {
+        (j as i64 - 1) * self.stride as i64
+    }
+
+    /// Marks every block that holds a node of the box `first..=last` (node indices, clamped to
+    /// the grid) as needed.
+    pub fn mark(&self, first: [usize; 3], last: [usize; 3]) {
+        let range = |a: usize| (first[a].min(self.nodes[a] - 1) / BLOCK)..=(last[a].min(self.nodes[a] - 1) / BLOCK);
+        for bz in range(0) {
+            for by in range(1) {
+                for bx in range(2) {
+                    self.marks[(bz * self.blocks[1] + by) * self.blocks[2] + bx].store(true, Ordering::Relaxed);
+                }
+            }
+        }
+    }
+
+    /// The six outputs at node (z, y, x), or None where its block is not stored (never for a
+    /// node inside a marked box).
+    #[inline]
+    pub fn node(&self, node: [usize; 3]) -> Option<&[f32]> {
+        let [z, y, x] = node;
+        let block = ((z / BLOCK) * self.blocks[1] + y / BLOCK) * self.blocks[2] + x / BLOCK;
+        let slot = *self.table.get(block)? as usize;
+        let at = (slot * BLOCK_NODES + ((z % BLOCK) * BLOCK + y % BLOCK) * BLOCK + x % BLOCK) * OUTPUTS;
+        self.values.get(at..at + OUTPUTS)
+    }
+
+    fn stored_blocks(&self) -> usize {
+        self.values.len() / (BLOCK_NODES * OUTPUTS)
+    }
+
+    fn bytes(&self) -> usize {
+        self.values.len() * 4 + self.table.len() * 4
+    }
+
+    /// Allocates the marked blocks and fills them with level `level` of the pyramid.
+    fn fill(
+        &mut self,
+        level: usize,
+        volume: &Volume,
+        materials: &Materials,
+        basis: &Basis,
+        truncate: f64,
+    ) -> Result<()> {
+        let stored: Vec<usize> = (0..self.marks.len()).filter(|&b| self.marks[b].load(Ordering::Relaxed)).collect();
+        self.marks = Vec::new();
+        for (slot, &b) in stored.iter().enumerate() {
+            self.table[b] = slot as u32;
+        }
+        let floats = stored.len() as u128 * (BLOCK_NODES * OUTPUTS) as u128;
+        crate::limits::check_bytes(&format!("level {level} of the compact pyramid"), floats * 4)?;
+        self.values = vec![0.0; floats as usize];
+        if stored.is_empty() {
+            return Ok(());
+        }
+        let sd = gaussian_sd(level);
+        let positions: [Vec<i64>; 3] =
+            std::array::from_fn(|a| (0..self.nodes[a]).map(|j| self.node_position(j)).collect());
+        let [oz, oy, ox] =
+            std::array::from_fn(|a| AxisOperator::gaussian_at(volume.shape[a], sd, truncate, &positions[a]));
+        let ops = [oz?, oy?, ox?];
+        let mut scratch = Vec::new();
+        let (nodes, blocks) = (self.nodes, self.blocks);
+        for (f, weights) in basis.weights.iter().enumerate() {
+            let mut grid = basis.field(f, volume, materials);
+            let grid_shape = apply_separable(&mut grid, &mut scratch, volume.shape, [&ops[0], &ops[1], &ops[2]]);
+            debug_assert_eq!(grid_shape, nodes);
+            self.values.par_chunks_mut(BLOCK_NODES * OUTPUTS).zip(stored.par_iter()).for_each(|(out, &b)| {
+                let origin =
+                    [b / (blocks[1] * blocks[2]) * BLOCK, b / blocks[2] % blocks[1] * BLOCK, b % blocks[2] * BLOCK];
+                for lz in 0..BLOCK.min(nodes[0] - origin[0]) {
+                    for ly in 0..BLOCK.min(nodes[1] - origin[1]) {
+                        let row = ((origin[0] + lz) * nodes[1] + origin[1] + ly) * nodes[2] + origin[2];
+                        for lx in 0..BLOCK.min(nodes[2] - origin[2]) {
+                            let value = grid[row + lx];
+                            let at = ((lz * BLOCK + ly) * BLOCK + lx) * OUTPUTS;
+                            for (o, w) in out[at..at + OUTPUTS].iter_mut().zip(weights) {
+                                *o = (*o as f64 + w * value) as f32;
+                            }
+                        }
+                    }
+                }
+            });
+        }
+        Ok(())
+    }
+
+    fn summary(&self, level: usize) -> LevelSummary {
+        LevelSummary {
+            level,
+            sd_voxels: gaussian_sd(level),
+            stride_voxels: self.stride,
+            nodes_zyx: self.nodes,
+            blocks_stored: self.stored_blocks(),
+            blocks_total: self.table.len(),
+            bytes: self.bytes(),
+        }
+    }
+}
+
+/// Levels 1 … 8 of the pyramid on their node grids. Built in two steps: [`Self::layout`], then
+/// the caller marks the nodes it will read ([`SampledLevel::mark`]), then [`Self::build`].
+pub struct CompactPyramid {
+    shape: [usize; 3],
+    quality: u32,
+    /// Levels 1 … 8 (index level − 1).
+    levels: Vec<SampledLevel>,
+}
+
+impl CompactPyramid {
+    /// The empty grids of a volume of `shape` (nothing marked, nothing stored).
+    pub fn layout(shape: [usize; 3], quality: u32) -> Result<Self> {
+        if shape.contains(&0) {
+            return Err(Error::invalid("cannot build a pyramid of an empty volume"));
+        }
+        let levels = (1..LEVELS).map(|l| SampledLevel::new(shape, level_stride(l, quality))).collect::<Result<_>>()?;
+        Ok(CompactPyramid { shape, quality, levels })
+    }
+
+    /// Level `level` ≥ 1.
+    pub fn level(&self, level: usize) -> &SampledLevel {
+        &self.levels[level - 1]
+    }
+
+    pub fn shape(&self) -> [usize; 3] {
+        self.shape
+    }
+
+    pub fn quality(&self) -> u32 {
+        self.quality
+    }
+
+    /// Computes the marked blocks of every level from `volume` (of the layout's shape) with the
+    /// Gaussian pyramid's settings (`settings.kernel` must be Gaussian; the border reset is the
+    /// reader's).
+    pub fn build(mut self, volume: &Volume, materials: &Materials, settings: &PyramidSettings) -> Result<Self> {
+        if volume.shape != self.shape {
+            return Err(Error::invalid(format!(
+                "a compact pyramid laid out for shape {:?} cannot be built from a volume of shape {:?}",
+                self.shape, volume.shape
+            )));
+        }
+        let basis = Basis::for_volume(volume, materials, false);
+        for (i, level) in self.levels.iter_mut().enumerate() {
+            level.fill(i + 1, volume, materials, &basis, settings.truncate)?;
+        }
+        Ok(self)
+    }
+
+    /// Bytes held by the stored blocks and the block tables.
+    pub fn bytes(&self) -> usize {
+        self.levels.iter().map(SampledLevel::bytes).sum()
+    }
+
+    pub fn summary(&self) -> Vec<LevelSummary> {
+        self.levels.iter().enumerate().map(|(i, l)| l.summary(i + 1)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn strides_follow_the_sd_and_the_quality() {
+        let strides: Vec<usize> = (1..LEVELS).map(|l| level_stride(l, 2)).collect();
+        assert_eq!(strides, [1, 1, 1, 2, 2, 4, 8, 16]);
+        let strides: Vec<usize> = (1..LEVELS).map(|l| level_stride(l, 0)).collect();
+        assert_eq!(strides, [1, 2, 4, 8, 8, 16, 32, 64]);
+        assert!((1..LEVELS).all(|l| level_stride(l, 7) == 1));
+    }
+
+    #[test]
+    fn nodes_cover_the_axis_with_room_for_cubic_interpolation() {
+        let level = SampledLevel::new([10, 1, 17], 4).unwrap();
+        // (n − 1)/4 + 4 nodes from −4: 10 voxels → −4 … 16, 1 → −4 … 8, 17 → −4 … 24.
+        assert_eq!(level.nodes(), [6, 4, 8]);
+        assert_eq!(level.node_position(0), -4);
+        assert_eq!(level.node_position(5), 16);
+    }
+}
