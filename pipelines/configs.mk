@@ -103,12 +103,15 @@ endef
 # The work of the configs that can be sharded, as recipe lines: $(call config-work-x) for the
 # whole config, $(call config-work-x,--shard i/n) for one shard; their inputs and order-only needs.
 config-work-a = $(call stencils-to-appearance,--source box $(1),$(RPNN_MODEL))
-config-work-b = $(call stencils-to-appearance,--source gauss --pyramid $(OUT)/pyramid-gauss.npy $(1),$(RPNN_MODEL))
-config-work-b-tuned = $(call stencils-to-appearance,--source gauss --pyramid $(OUT)/pyramid-gauss.npy $(1),$(RPNN_MODEL_GAUSS))
+# B's Gaussian stencils come from a compact pyramid that query-stencils builds from the volume (about
+# 17 B a voxel, within 1e-4 of the full pyramid at every cell: README "At print size"); C still
+# trains on the full pyramid-gauss.npy.
+config-work-b = $(call stencils-to-appearance,--source gauss-compact $(1),$(RPNN_MODEL))
+config-work-b-tuned = $(call stencils-to-appearance,--source gauss-compact $(1),$(RPNN_MODEL_GAUSS))
 config-work-d = $(STAGE) mc-render -- $(BIN)/mc-render --volume $(VOLUME_FILE) --positions $(OUT)/positions.npy --faces $(OUT)/faces.npy --spp $(SPP) $(1) --quiet -o $@
 CONFIG_INPUTS_a = $(VOLUME_FILE) $(OUT)/positions.npy $(wildcard $(RPNN_MODEL)/weights.safetensors)
-CONFIG_INPUTS_b = $(CONFIG_INPUTS_a) $(OUT)/pyramid-gauss.npy
-CONFIG_INPUTS_b-tuned = $(VOLUME_FILE) $(OUT)/positions.npy $(OUT)/pyramid-gauss.npy $(RPNN_MODEL_GAUSS)/weights.safetensors
+CONFIG_INPUTS_b = $(CONFIG_INPUTS_a)
+CONFIG_INPUTS_b-tuned = $(VOLUME_FILE) $(OUT)/positions.npy $(RPNN_MODEL_GAUSS)/weights.safetensors
 CONFIG_INPUTS_d = $(VOLUME_FILE) $(OUT)/positions.npy
 CONFIG_NEEDS_a = build rpnn-model-present
 CONFIG_NEEDS_b = build rpnn-model-present

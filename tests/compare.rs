@@ -308,16 +308,16 @@ fn all_four_configs_against_numbers_worked_out_here() {
         close("repnet seconds", &r["seconds"], 10.0 + ch as f64, 1e-12);
     }
 
-    // Times: stages without eval…, the pyramid added to B and C.
+    // Times: stages without eval…, the pyramid added to C (B builds its compact one in its stage).
     let speed = j["speed"].as_array().unwrap();
     let row = |c: &str| speed.iter().find(|r| r["config"] == c).unwrap();
-    let times =
-        [("a", 4.0), ("b", 3.0 + PYRAMID_S), ("b-tuned", 3.25 + PYRAMID_S), ("c", 36.0 + PYRAMID_S), ("d", T_D)];
+    let times = [("a", 4.0), ("b", 3.0), ("b-tuned", 3.25), ("c", 36.0 + PYRAMID_S), ("d", T_D)];
     for (c, t) in times {
         close(&format!("{c} seconds"), &row(c)["seconds"], t, 1e-9);
     }
-    close("b pyramid", &j["configs"]["b"]["pyramid_seconds"], PYRAMID_S, 1e-12);
-    close("b-tuned pyramid", &j["configs"]["b-tuned"]["pyramid_seconds"], PYRAMID_S, 1e-12);
+    close("c pyramid", &j["configs"]["c"]["pyramid_seconds"], PYRAMID_S, 1e-12);
+    assert_eq!(j["configs"]["b"]["pyramid_seconds"], Value::Null);
+    assert_eq!(j["configs"]["b-tuned"]["pyramid_seconds"], Value::Null);
     close("b-tuned stage seconds", &j["configs"]["b-tuned"]["stage_seconds"], 3.25, 1e-12);
     assert_eq!(j["configs"]["b-tuned"]["repnet"], Value::Null);
     // Every config has a speed row, the tuned variant that did not run with ran: false.
@@ -336,12 +336,9 @@ fn all_four_configs_against_numbers_worked_out_here() {
     // Speed against error from the formulas: e_true, n_eq, D's time at equal error, speed-up.
     let noise_sq = mean_sq(&syn.stderr);
     close("noise rmse", &row("d")["noise_rmse"], noise_sq.sqrt(), 1e-9);
-    for (c, arr, t) in [
-        ("a", &f.a, 4.0),
-        ("b", &f.b, 3.0 + PYRAMID_S),
-        ("b-tuned", &f.b_tuned, 3.25 + PYRAMID_S),
-        ("c", &f.c, 36.0 + PYRAMID_S),
-    ] {
+    for (c, arr, t) in
+        [("a", &f.a, 4.0), ("b", &f.b, 3.0), ("b-tuned", &f.b_tuned, 3.25), ("c", &f.c, 36.0 + PYRAMID_S)]
+    {
         let (rmse, _, de) = by_hand(&syn.d, arr);
         let e_true = (rmse * rmse - noise_sq).max(0.0).sqrt();
         let n_eq = SPP as f64 * noise_sq / (e_true * e_true);
@@ -381,7 +378,7 @@ fn all_four_configs_against_numbers_worked_out_here() {
         "draft",
         "64 spp",
         "Gaussian pyramid's 2.5 s",
-        "B tuned includes the Gaussian pyramid's 2.5 s",
+        "C includes the Gaussian pyramid's 2.5 s",
         "independent",
         "- B tuned: Gaussian-blurred grid → stencils → RPNN fine-tuned on Gaussian stencils",
         "- **B tuned**: quality `full`",
@@ -395,7 +392,7 @@ fn all_four_configs_against_numbers_worked_out_here() {
     assert!(md.contains("| B tuned vs B | "), "{md}");
     let speed_row = format!(
         "| B tuned | {:.1} | {} | {} |",
-        3.25 + PYRAMID_S,
+        3.25,
         printvol::evaluation::comparison::mib(row("b-tuned")["peak_mib"].as_f64()),
         num_of(&row("b-tuned")["rmse_vs_d"])
     );
@@ -508,8 +505,8 @@ fn missing_config_is_not_run_and_the_guards_hold() {
     assert!(!md.to_lowercase().contains("tuned"), "compare.md mentions a tuned variant that did not run:\n{md}");
     assert_eq!(j["configs"]["b-tuned"], Value::Null);
     assert_eq!(j["pairs"]["b-tuned_vs_d"], Value::Null);
-    // B ran without pyramid-gauss.json: its time leaves the pyramid out, and says so.
-    assert!(j["notes"].as_array().unwrap().iter().any(|n| n.as_str().unwrap().contains("pyramid-gauss.json")));
+    // B ran without pyramid-gauss.json, which it does not need (C, which does, did not run).
+    assert!(!j["notes"].as_array().unwrap().iter().any(|n| n.as_str().unwrap().contains("pyramid-gauss.json")));
 }
 
 #[test]

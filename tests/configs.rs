@@ -298,7 +298,12 @@ fn all_four_configs_at_draft_quality_and_their_settings() {
     let first = make_ok(&scratch, &draft);
     println!("make -j2 config-a config-b config-c config-d QUALITY=draft: {:.1} s", first.seconds);
     assert_eq!(runs_of(&first, "surface-voxels"), 1, "surface voxels made once:\n{}", first.output);
-    assert_eq!(runs_of(&first, "blur-pyramid"), 1, "one Gaussian pyramid for B and C:\n{}", first.output);
+    assert_eq!(
+        runs_of(&first, "blur-pyramid"),
+        1,
+        "one Gaussian pyramid, for C (B builds its compact one in memory):\n{}",
+        first.output
+    );
 
     let positions = read_array_shaped::<i32>(&scratch.out().join("positions.npy"), &[None, Some(3)]).unwrap();
     let n = positions.shape[0];

@@ -28,7 +28,8 @@ use std::path::{Path, PathBuf};
 /// the error against the noise-free truth e_true = sqrt(max(0, RMSE_vs_D^2 - mean(stderr^2))), and
 /// the time Monte Carlo needs for that error), and each config's settings and commands.
 /// A config's time is the sum of its stages in log.json without `eval…` stages (C tuned's log lists
-/// C's stages that it reuses); B, C and their tuned variants add the Gaussian pyramid's `seconds`.
+/// C's stages that it reuses); C and C tuned add the Gaussian pyramid's `seconds` (B builds its
+/// compact pyramid inside its own stage).
 #[derive(Parser)]
 #[command(name = "compare", version, verbatim_doc_comment)]
 struct Args {

@@ -94,9 +94,10 @@ impl Config {
         }
     }
 
-    /// B, C and their tuned variants sample the Gaussian pyramid, whose time is part of theirs.
+    /// C and its tuned variant train on the Gaussian pyramid file, whose time is part of theirs
+    /// (B builds its compact pyramid inside its own stage, `query-stencils --source gauss-compact`).
     pub fn uses_gauss_pyramid(self) -> bool {
-        matches!(self, Config::B | Config::BTuned | Config::C | Config::CTuned)
+        matches!(self, Config::C | Config::CTuned)
     }
 
     /// The fine-tuned variants: optional, left out of the tables where they did not run.
@@ -138,6 +139,6 @@ mod tests {
         // Table order is the sort order, so maps keyed by config list them as ALL does.
         assert!(Config::ALL.windows(2).all(|w| w[0] < w[1]));
         assert_eq!((Config::BTuned.untuned(), Config::CTuned.untuned()), (Config::B, Config::C));
-        assert!(Config::BTuned.uses_gauss_pyramid() && Config::CTuned.uses_gauss_pyramid());
+        assert!(!Config::BTuned.uses_gauss_pyramid() && Config::CTuned.uses_gauss_pyramid());
     }
 }

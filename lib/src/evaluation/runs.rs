@@ -46,8 +46,8 @@ pub struct ConfigRun {
     pub quality: Option<String>,
     /// The volume file it ran on (`log.json`).
     pub volume: Option<String>,
-    /// The config's wall time: its counted stages, plus the Gaussian pyramid for B, C and their
-    /// tuned variants.
+    /// The config's wall time: its counted stages, plus the Gaussian pyramid for C and C tuned
+    /// (B's compact pyramid is built inside its stage).
     pub seconds: Option<f64>,
     /// The counted stages alone.
     pub stage_seconds: Option<f64>,
@@ -55,7 +55,7 @@ pub struct ConfigRun {
     /// another); `None` unless every counted stage recorded one.
     #[serde(default)]
     pub peak_mib: Option<f64>,
-    /// The Gaussian pyramid's time (`pyramid-gauss.json`), B, C and their tuned variants only.
+    /// The Gaussian pyramid's time (`pyramid-gauss.json`), C and C tuned only.
     pub pyramid_seconds: Option<f64>,
     pub stages: Vec<Stage>,
     /// D only: the `spp` setting of `mc-render`.

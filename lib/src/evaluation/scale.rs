@@ -51,7 +51,8 @@ pub struct VolumeCost {
 /// The foundation stages each config needs (pipelines/foundation.mk).
 fn needs(config: &str) -> &'static [&'static str] {
     match config {
-        "b" | "b-tuned" | "c" => &["surface", "pyramid-gauss"],
+        // B builds its compact pyramid inside its own stage (query-stencils --source gauss-compact).
+        "c" => &["surface", "pyramid-gauss"],
         _ => &["surface"],
     }
 }
@@ -245,10 +246,10 @@ mod tests {
         assert_eq!((surface.seconds, surface.us_per_surface_voxel), (2.0, 0.5e6));
         assert_eq!(surface.peak_bytes_per_voxel, Some(4.0));
         assert_eq!(surface.peak_bytes_per_surface_voxel, Some(4.0 * 1_048_576.0 / 4.0));
-        // A = surface + its stage; B = surface + pyramid + its stage (eval stages not counted).
+        // A and B = surface + their stage (B's pyramid is built inside it; eval stages not counted).
         assert_eq!(cost.configs.len(), 2, "config-d never ran");
         assert_eq!((cost.configs[0].seconds, cost.configs[0].peak_mib), (10.0, Some(4.0)));
-        assert_eq!((cost.configs[1].seconds, cost.configs[1].peak_mib), (9.0, Some(16.0)));
+        assert_eq!((cost.configs[1].seconds, cost.configs[1].peak_mib), (6.0, Some(8.0)));
         assert_eq!(cost.output_bytes, 100);
         assert!(cost.intermediate_bytes > 0, "positions.npy counts");
         let text = markdown(&cost, &cost);

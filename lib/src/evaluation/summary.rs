@@ -282,10 +282,11 @@ pub fn report_markdown(entries: &[VolumeEntry], machine: &Machine) -> String {
     }
     let _ = write!(
         s,
-        "\nWall times are the sums of each config's stages (measurement stages `eval…` left out); {} include \
-         the Gaussian pyramid's time where `pyramid-gauss.json` exists (see the notes). Peak memory is the \
-         largest resident set of a config's stages (they run one after another; `–`: not recorded). ",
-        if tuned_ran.is_empty() { "B and C" } else { "B, C and their tuned variants" }
+        "\nWall times are the sums of each config's stages (measurement stages `eval…` left out); {} the \
+         Gaussian pyramid's time where `pyramid-gauss.json` exists (see the notes; B builds its compact pyramid \
+         in its own stage). Peak memory is the largest resident set of a config's stages (they run one after \
+         another; `–`: not recorded). ",
+        if tuned_ran.iter().any(|c| c.uses_gauss_pyramid()) { "C and C tuned include" } else { "C includes" }
     );
     s += SPEED_EXPLANATION;
     s += "\n";

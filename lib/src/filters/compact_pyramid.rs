@@ -4,7 +4,9 @@
 //! Level l ≥ 1 (SD 2^(l−1) voxels) is the blurred (σs, σa) of the three channels on a grid of
 //! nodes [`level_stride`] = 2^(l−1−q) voxels apart (SD/2^q, half that from level 5 on, at least
 //! 1) for a quality q, kept only in the
-//! blocks of [`BLOCK`]³ nodes that the caller marked (those its queries read). Node j of an axis
+//! blocks of [`BLOCK`]³ nodes that the caller marked (those its queries read), and within a block
+//! only the product of the z, y and x node coordinates marked there (a flat face's stencils read
+//! 2 of every k layers of level l ≥ 2 along its normal, k = 2^l). Node j of an axis
 //! sits at voxel coordinate (j − 1)·stride, so an axis of n voxels has (n − 1)/stride + 4 nodes:
 //! one before the first voxel and two after the last, what cubic interpolation needs anywhere in
 //! [0, n − 1]. Nodes outside the volume hold the blur of the edge-extended field (the pyramid's
@@ -24,13 +26,13 @@ use crate::volume::Volume;
 use crate::{Error, Result};
 use rayon::prelude::*;
 use serde::Serialize;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::ops::Range;
+use std::sync::atomic::{AtomicU8, Ordering};
 
 /// Nodes per block edge.
 pub const BLOCK: usize = 8;
-const BLOCK_NODES: usize = BLOCK * BLOCK * BLOCK;
-/// Table entry of a block that is not stored.
-const ABSENT: u32 = u32::MAX;
+/// Offset of a block that is not stored.
+const ABSENT: u64 = u64::MAX;
 
 /// The first level whose nodes are one quality step finer: from SD 16 voxels on, the grids are
 /// small (under 3 B per voxel) and the relative error at the same SD/stride is larger (the five
@@ -44,18 +46,20 @@ pub fn level_stride(level: usize, quality: u32) -> usize {
     1 << (level as i64 - 1 - quality as i64 - finer).clamp(0, 30)
 }
 
-/// One level's node grid: which blocks are stored, and their values.
+/// One level's node grid: which nodes of which blocks are stored, and their values.
 pub struct SampledLevel {
     stride: usize,
     nodes: [usize; 3],
     blocks: [usize; 3],
-    /// Per block (z, y, x order): its slot in `values`, or [`ABSENT`].
-    table: Vec<u32>,
-    /// Per stored block, its nodes in (z, y, x) order, each with the six outputs
-    /// (σs, σa of channel 0, 1, 2).
+    /// Per block (z, y, x order): the index of its first node in `values`, or [`ABSENT`].
+    offsets: Vec<u64>,
+    /// Per block: bit i of axis a set where the block's i-th node coordinate on that axis is
+    /// stored; the block holds the product of the three sets, in (z, y, x) order.
+    masks: Vec<[u8; 3]>,
+    /// The stored nodes, each with the six outputs (σs, σa of channel 0, 1, 2).
     values: Vec<f32>,
-    /// Marks while the layout is being collected.
-    marks: Vec<AtomicBool>,
+    /// The masks while the layout is being collected.
+    marks: Vec<[AtomicU8; 3]>,
 }
 
 /// What was stored, per level, for the log.
@@ -67,6 +71,7 @@ pub struct LevelSummary {
     pub nodes_zyx: [usize; 3],
     pub blocks_stored: usize,
     pub blocks_total: usize,
+    pub nodes_stored: usize,
     pub bytes: usize,
 }
 
@@ -75,17 +80,18 @@ impl SampledLevel {
         let nodes = shape.map(|n| (n - 1) / stride + 4);
         let blocks = nodes.map(|n| n.div_ceil(BLOCK));
         let count = blocks.iter().try_fold(1usize, |a, &b| a.checked_mul(b));
-        let count = count.filter(|&c| c < ABSENT as usize).ok_or_else(|| {
+        let count = count.ok_or_else(|| {
             Error::invalid(format!("a volume of shape {shape:?} has too many blocks for a compact pyramid"))
         })?;
-        crate::limits::check_bytes("the compact pyramid's block table", count as u128 * 5)?;
+        crate::limits::check_bytes("the compact pyramid's block table", count as u128 * 14)?;
         Ok(SampledLevel {
             stride,
             nodes,
             blocks,
-            table: vec![ABSENT; count],
+            offsets: vec![ABSENT; count],
+            masks: vec![[0; 3]; count],
             values: Vec::new(),
-            marks: (0..count).map(|_| AtomicBool::new(false)).collect(),
+            marks: (0..count).map(|_| std::array::from_fn(|_| AtomicU8::new(0))).collect(),
         })
     }
 
@@ -103,39 +109,70 @@ impl SampledLevel {
         (j as i64 - 1) * self.stride as i64
     }
 
-    /// Marks every block that holds a node of the box `first..=last` (node indices, clamped to
-    /// the grid) as needed.
-    pub fn mark(&self, first: [usize; 3], last: [usize; 3]) {
-        let range = |a: usize| (first[a].min(self.nodes[a] - 1) / BLOCK)..=(last[a].min(self.nodes[a] - 1) / BLOCK);
-        for bz in range(0) {
-            for by in range(1) {
-                for bx in range(2) {
-                    self.marks[(bz * self.blocks[1] + by) * self.blocks[2] + bx].store(true, Ordering::Relaxed);
+    /// Marks the nodes that one query reads: every node whose z, y and x coordinates lie in
+    /// `spans[0]`, `spans[1]` and `spans[2]` (node index ranges, clamped to the grid). Safe to
+    /// call from several threads.
+    pub fn mark(&self, spans: [&[Range<usize>]; 3]) {
+        // Per axis, the blocks the spans meet and the bits of their nodes there, in block order.
+        let per_axis: [Vec<(usize, u8)>; 3] = std::array::from_fn(|a| {
+            let mut bits: Vec<(usize, u8)> = Vec::new();
+            for span in spans[a] {
+                for node in span.start.min(self.nodes[a])..span.end.min(self.nodes[a]) {
+                    let (block, bit) = (node / BLOCK, 1u8 << (node % BLOCK));
+                    match bits.iter_mut().find(|(b, _)| *b == block) {
+                        Some((_, set)) => *set |= bit,
+                        None => bits.push((block, bit)),
+                    }
+                }
+            }
+            bits
+        });
+        for &(bz, z_bits) in &per_axis[0] {
+            for &(by, y_bits) in &per_axis[1] {
+                for &(bx, x_bits) in &per_axis[2] {
+                    let marks = &self.marks[(bz * self.blocks[1] + by) * self.blocks[2] + bx];
+                    for (mark, bits) in marks.iter().zip([z_bits, y_bits, x_bits]) {
+                        // Most calls find their bits already set: read before writing.
+                        if mark.load(Ordering::Relaxed) & bits != bits {
+                            mark.fetch_or(bits, Ordering::Relaxed);
+                        }
+                    }
                 }
             }
         }
     }
 
-    /// The six outputs at node (z, y, x), or None where its block is not stored (never for a
-    /// node inside a marked box).
+    /// The six outputs at node (z, y, x), or None where it is not stored (never for a node that
+    /// was marked).
     #[inline]
     pub fn node(&self, node: [usize; 3]) -> Option<&[f32]> {
-        let [z, y, x] = node;
-        let block = ((z / BLOCK) * self.blocks[1] + y / BLOCK) * self.blocks[2] + x / BLOCK;
-        let slot = *self.table.get(block)? as usize;
-        let at = (slot * BLOCK_NODES + ((z % BLOCK) * BLOCK + y % BLOCK) * BLOCK + x % BLOCK) * OUTPUTS;
+        let block = ((node[0] / BLOCK) * self.blocks[1] + node[1] / BLOCK) * self.blocks[2] + node[2] / BLOCK;
+        let first = *self.offsets.get(block)?;
+        if first == ABSENT {
+            return None;
+        }
+        let masks = self.masks[block];
+        let mut index = 0usize;
+        for (a, mask) in masks.iter().enumerate() {
+            let bit = node[a] % BLOCK;
+            if mask & (1 << bit) == 0 {
+                return None;
+            }
+            index = index * mask.count_ones() as usize + (mask & ((1u8 << bit) - 1)).count_ones() as usize;
+        }
+        let at = (first as usize + index) * OUTPUTS;
         self.values.get(at..at + OUTPUTS)
     }
 
     fn stored_blocks(&self) -> usize {
-        self.values.len() / (BLOCK_NODES * OUTPUTS)
+        self.offsets.iter().filter(|&&o| o != ABSENT).count()
     }
 
     fn bytes(&self) -> usize {
-        self.values.len() * 4 + self.table.len() * 4
+        self.values.len() * 4 + self.offsets.len() * (8 + 3)
     }
 
-    /// Allocates the marked blocks and fills them with level `level` of the pyramid.
+    /// Allocates the marked nodes and fills them with level `level` of the pyramid.
     fn fill(
         &mut self,
         level: usize,
@@ -144,12 +181,18 @@ impl SampledLevel {
         basis: &Basis,
         truncate: f64,
     ) -> Result<()> {
-        let stored: Vec<usize> = (0..self.marks.len()).filter(|&b| self.marks[b].load(Ordering::Relaxed)).collect();
-        self.marks = Vec::new();
-        for (slot, &b) in stored.iter().enumerate() {
-            self.table[b] = slot as u32;
+        let mut stored = Vec::new();
+        let mut total = 0u64;
+        for (b, marks) in std::mem::take(&mut self.marks).iter().enumerate() {
+            let masks = marks.each_ref().map(|m| m.load(Ordering::Relaxed));
+            let count: u64 = masks.iter().map(|m| m.count_ones() as u64).product();
+            if count > 0 {
+                (self.offsets[b], self.masks[b]) = (total, masks);
+                stored.push(b);
+                total += count;
+            }
         }
-        let floats = stored.len() as u128 * (BLOCK_NODES * OUTPUTS) as u128;
+        let floats = total as u128 * OUTPUTS as u128;
         crate::limits::check_bytes(&format!("level {level} of the compact pyramid"), floats * 4)?;
         self.values = vec![0.0; floats as usize];
         if stored.is_empty() {
@@ -162,23 +205,35 @@ impl SampledLevel {
             std::array::from_fn(|a| AxisOperator::gaussian_at(volume.shape[a], sd, truncate, &positions[a]));
         let ops = [oz?, oy?, ox?];
         let mut scratch = Vec::new();
-        let (nodes, blocks) = (self.nodes, self.blocks);
+        let (nodes, blocks, masks) = (self.nodes, self.blocks, &self.masks);
         for (f, weights) in basis.weights.iter().enumerate() {
             let mut grid = basis.field(f, volume, materials);
             let grid_shape = apply_separable(&mut grid, &mut scratch, volume.shape, [&ops[0], &ops[1], &ops[2]]);
             debug_assert_eq!(grid_shape, nodes);
-            self.values.par_chunks_mut(BLOCK_NODES * OUTPUTS).zip(stored.par_iter()).for_each(|(out, &b)| {
+            // Each stored block's values, as disjoint slices for the workers.
+            let mut parts = Vec::with_capacity(stored.len());
+            let mut rest = self.values.as_mut_slice();
+            for &b in &stored {
+                let count: usize = masks[b].iter().map(|m| m.count_ones() as usize).product();
+                let (part, tail) = rest.split_at_mut(count * OUTPUTS);
+                parts.push((b, part));
+                rest = tail;
+            }
+            parts.into_par_iter().for_each(|(b, out)| {
                 let origin =
                     [b / (blocks[1] * blocks[2]) * BLOCK, b / blocks[2] % blocks[1] * BLOCK, b % blocks[2] * BLOCK];
-                for lz in 0..BLOCK.min(nodes[0] - origin[0]) {
-                    for ly in 0..BLOCK.min(nodes[1] - origin[1]) {
-                        let row = ((origin[0] + lz) * nodes[1] + origin[1] + ly) * nodes[2] + origin[2];
-                        for lx in 0..BLOCK.min(nodes[2] - origin[2]) {
-                            let value = grid[row + lx];
-                            let at = ((lz * BLOCK + ly) * BLOCK + lx) * OUTPUTS;
+                let coordinates =
+                    |a: usize| (0..BLOCK).filter(move |&i| masks[b][a] & (1 << i) != 0).map(move |i| origin[a] + i);
+                let mut at = 0;
+                for z in coordinates(0) {
+                    for y in coordinates(1) {
+                        let row = (z * nodes[1] + y) * nodes[2];
+                        for x in coordinates(2) {
+                            let value = grid[row + x];
                             for (o, w) in out[at..at + OUTPUTS].iter_mut().zip(weights) {
                                 *o = (*o as f64 + w * value) as f32;
                             }
+                            at += OUTPUTS;
                         }
                     }
                 }
@@ -194,14 +249,15 @@ impl SampledLevel {
             stride_voxels: self.stride,
             nodes_zyx: self.nodes,
             blocks_stored: self.stored_blocks(),
-            blocks_total: self.table.len(),
+            blocks_total: self.offsets.len(),
+            nodes_stored: self.values.len() / OUTPUTS,
             bytes: self.bytes(),
         }
     }
 }
 
-/// Levels 1 … 8 of the pyramid on their node grids. Built in two steps: [`Self::layout`], then
-/// the caller marks the nodes it will read ([`SampledLevel::mark`]), then [`Self::build`].
+/// Levels 1 … 8 of the pyramid on their node grids. Built in three steps: [`Self::layout`], the
+/// caller marks the nodes it will read ([`SampledLevel::mark`]), then [`Self::build`].
 pub struct CompactPyramid {
     shape: [usize; 3],
     quality: u32,

@@ -19,6 +19,7 @@ use crate::materials::{CHANNELS, Materials};
 use crate::volume::Volume;
 use crate::{Error, Result};
 use rayon::prelude::*;
+use std::ops::Range;
 
 /// The quality of Config B's compact pyramid: nodes SD/4 apart (README "At print size").
 pub const DEFAULT_QUALITY: u32 = 2;
@@ -99,21 +100,19 @@ impl CompactGaussStencils {
         positions.par_iter().for_each(|&centre| {
             for level in 1..LEVELS {
                 let grid = pyramid.level(level);
-                let mut first = [0; 3];
-                let mut last = [0; 3];
-                for a in 0..3 {
-                    let spans = (0..PATCH[a])
+                let spans: [Vec<Range<usize>>; 3] = std::array::from_fn(|a| {
+                    (0..PATCH[a])
                         .map(|i| {
                             axis_nodes(cell_taps(centre[a], PATCH[a], shape[a], level, i), shape[a], grid.stride())
                         })
-                        .filter(|nodes| nodes.count > 0);
-                    match (spans.clone().map(|s| s.first).min(), spans.map(|s| s.first + s.count - 1).max()) {
-                        (Some(lo), Some(hi)) => (first[a], last[a]) = (lo, hi),
-                        // Every cell of the level is air on this axis: nothing to read.
-                        _ => return,
-                    }
+                        .filter(|nodes| nodes.count > 0)
+                        .map(|nodes| nodes.first..nodes.first + nodes.count)
+                        .collect()
+                });
+                // Where every cell of the level is air on some axis, nothing is read.
+                if spans.iter().all(|s| !s.is_empty()) {
+                    grid.mark([&spans[0], &spans[1], &spans[2]]);
                 }
-                grid.mark(first, last);
             }
         });
         let pyramid = pyramid.build(volume, materials, &PyramidSettings::new(Kernel::Gauss))?;
