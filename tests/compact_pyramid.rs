@@ -7,9 +7,10 @@ mod common;
 use common::*;
 use printvol::filters::compact_pyramid::level_stride;
 use printvol::filters::pyramid::{Kernel, LEVELS, PyramidSettings, block_offset, build_pyramid, pyramid_shape};
+use printvol::io::npy;
 use printvol::materials::{AIR, CHANNELS, Materials};
 use printvol::stencil::{
-    CELLS, COMPACT_DEFAULT_QUALITY, CompactGaussStencils, GaussStencils, StencilSource, VALUES_PER_CELL,
+    CELLS, COMPACT_DEFAULT_QUALITY, CompactGaussStencils, GaussStencils, StencilFiles, VALUES_PER_CELL,
     VALUES_PER_VOXEL, compute_stencils,
 };
 use printvol::surface::{self, Options};
@@ -142,4 +143,82 @@ fn the_default_quality_on_the_generated_volumes() {
             );
         }
     }
+}
+
+const EXE: &str = env!("CARGO_BIN_EXE_query-stencils");
+
+fn s(p: &std::path::Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// The tool writes what the library computes, logs the pyramid's bytes per voxel, and its
+/// stencils are those of `--source gauss` on blur-pyramid's file within the bound.
+#[test]
+fn cli_gauss_compact_writes_the_library_stencils_and_logs_its_memory() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let volume = small_volume([21, 13, 40]);
+    volume.save(&d.join("v.npy"), None).unwrap();
+    let positions = surface_positions(&volume);
+    let flat: Vec<i32> = positions.iter().flat_map(|p| p.map(|v| v as i32)).collect();
+    npy::write_array(&d.join("p.npy"), &[positions.len(), 3], &flat).unwrap();
+    let (v, p) = (d.join("v.npy"), d.join("p.npy"));
+    let out =
+        run_ok(EXE, &["--source", "gauss-compact", "--volume", s(&v), "--positions", s(&p), "-o", s(&d.join("c"))]);
+    let log = String::from_utf8_lossy(&out.stderr);
+    let pyramid: serde_json::Value =
+        serde_json::from_str(log.lines().find(|l| l.contains("\"event\":\"pyramid\"")).expect("a pyramid event"))
+            .unwrap();
+    let bytes_per_voxel = pyramid["bytes_per_voxel"].as_f64().unwrap();
+    assert!(bytes_per_voxel > 0.0 && bytes_per_voxel < 216.0, "{bytes_per_voxel} B/voxel");
+    assert_eq!(pyramid["levels"].as_array().unwrap().len(), LEVELS - 1);
+    assert_eq!(pyramid["quality"], COMPACT_DEFAULT_QUALITY);
+
+    let read = |prefix: &str| npy::read_array::<f32>(&StencilFiles::new(&d.join(prefix)).stencils).unwrap().data;
+    let compact =
+        CompactGaussStencils::new(&volume, &Materials::thesis_table(), &positions, COMPACT_DEFAULT_QUALITY).unwrap();
+    assert_eq!(read("c"), compute_stencils(&positions, &compact), "the tool's stencils are the library's");
+
+    run_ok(env!("CARGO_BIN_EXE_blur-pyramid"), &["--volume", s(&v), "--quiet", "-o", s(&d.join("pyr.npy"))]);
+    let pyr = d.join("pyr.npy");
+    run_ok(
+        EXE,
+        &["--source", "gauss", "--pyramid", s(&pyr), "--volume", s(&v), "--positions", s(&p), "-o", s(&d.join("g"))],
+    );
+    let (got, want) = (read("c"), read("g"));
+    let largest = want.iter().fold(0f64, |m, &w| m.max((w as f64).abs()));
+    assert_close("gauss-compact against gauss", &got, &want, 1e-4 * largest, 0.0);
+}
+
+/// Options that do not belong to the source are refused, naming them, and nothing is written.
+#[test]
+fn cli_refuses_options_of_other_sources() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let volume = small_volume([9, 8, 12]);
+    volume.save(&d.join("v.npy"), None).unwrap();
+    npy::write_array(&d.join("p.npy"), &[1, 3], &[4i32, 4, 4]).unwrap();
+    let (v, p, prefix) = (d.join("v.npy"), d.join("p.npy"), d.join("o"));
+    let stencils = StencilFiles::new(&prefix).stencils;
+    let base = ["--volume", s(&v), "--positions", s(&p), "-o", s(&prefix)];
+    for (extra, needle) in [
+        (vec!["--source", "box", "--quality", "2"], "--quality"),
+        (vec!["--source", "gauss", "--pyramid", s(&v), "--quality", "1"], "--quality"),
+        (vec!["--source", "gauss-compact", "--pyramid", s(&v)], "--pyramid"),
+        (vec!["--source", "gauss-compact", "--quality", "8"], "--quality"),
+        (vec!["--source", "gauss-compact", "--quality=-1"], "--quality"),
+        (vec!["--source", "gauss-compact", "--quality", "fine"], "--quality"),
+    ] {
+        let args: Vec<&str> = extra.iter().copied().chain(base).collect();
+        assert_fails_cleanly(EXE, &args, needle, Some(&stencils));
+    }
+    // A position outside the volume is refused before anything is built.
+    npy::write_array(&d.join("far.npy"), &[1, 3], &[9i32, 0, 0]).unwrap();
+    let far = d.join("far.npy");
+    assert_fails_cleanly(
+        EXE,
+        &["--source", "gauss-compact", "--volume", s(&v), "--positions", s(&far), "-o", s(&prefix)],
+        "outside the volume",
+        Some(&stencils),
+    );
 }
