@@ -96,6 +96,9 @@ const TARGETS: &[Target] = &[
     t("query-stencils", STENCILS, VOL_VDB, &["--source", "box", "--volume", "@vol/vol.vdb", "--positions", "@surf/positions.npy", "-o", "#s"]),
     t("query-stencils", STENCILS, "pyr/p.npy", &["--source", "gauss", "--volume", "@vol/vol.npy", "--positions", "@surf/positions.npy", "--pyramid", "@pyr/p.npy", "-o", "#s"]),
     t("query-stencils", STENCILS, "pyr/p.json", &["--source", "gauss", "--volume", "@vol/vol.npy", "--positions", "@surf/positions.npy", "--pyramid", "@pyr/p.npy", "-o", "#s"]),
+    t("query-stencils", STENCILS, VOL_NPY, &["--source", "gauss-compact", "--volume", "@vol/vol.npy", "--positions", "@surf/positions.npy", "-o", "#s"]),
+    t("query-stencils", STENCILS, "surf/positions.npy", &["--source", "gauss-compact", "--volume", "@vol/vol.npy", "--positions", "@surf/positions.npy", "-o", "#s"]),
+    t("query-stencils", STENCILS, "", &["--source", "gauss-compact", "--volume", "@vol/vol.npy", "--positions", "@surf/positions.npy", "--quality", "%", "-o", "#s"]),
     // The model folder (config.json, safetensors) and the stencil prefix.
     t("rpnn-predict", PREDICT, "model/config.json", &["--model", "@model", "--stencils", "@st/s", "-o", "#a.npy"]),
     t("rpnn-predict", PREDICT, "model/weights.safetensors", &["--model", "@model", "--stencils", "@st/s", "-o", "#a.npy"]),

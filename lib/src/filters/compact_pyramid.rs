@@ -2,17 +2,16 @@
 //! the stencils look (issue 13: the full pyramid is 216 B per voxel).
 //!
 //! Level l ≥ 1 (SD 2^(l−1) voxels) is the blurred (σs, σa) of the three channels on a grid of
-//! nodes [`level_stride`] = 2^(l−1−q) voxels apart (SD/2^q, half that from level 5 on, at least
-//! 1) for a quality q, kept only in the
-//! blocks of [`BLOCK`]³ nodes that the caller marked (those its queries read), and within a block
-//! only the product of the z, y and x node coordinates marked there (a flat face's stencils read
-//! 2 of every k layers of level l ≥ 2 along its normal, k = 2^l). Node j of an axis
-//! sits at voxel coordinate (j − 1)·stride, so an axis of n voxels has (n − 1)/stride + 4 nodes:
-//! one before the first voxel and two after the last, what cubic interpolation needs anywhere in
-//! [0, n − 1]. Nodes outside the volume hold the blur of the edge-extended field (the pyramid's
-//! nearest-edge boundary). The values are the blur *before* the full pyramid's border reset: the
-//! reader drops the face voxels itself (`stencil::CompactGaussStencils`). Level 0 is not stored
-//! (it is the labels' coefficients).
+//! nodes [`level_stride`] voxels apart: SD/2^q for a quality q, half that from level 5 on, at
+//! least one voxel. Only the blocks of [`BLOCK`]³ nodes that the caller marked (those its queries
+//! read) are kept, and within a block only the product of the z, y and x node coordinates marked
+//! there (a flat face's stencils read 2 of every 2^l layers of level l along its normal). Node j
+//! of an axis sits at voxel coordinate (j − 1)·stride, so an axis of n voxels has
+//! (n − 1)/stride + 4 nodes: one before the first voxel and two after the last, what cubic
+//! interpolation needs anywhere in [0, n − 1]. Nodes outside the volume hold the blur of the
+//! edge-extended field (the pyramid's nearest-edge boundary). The values are the blur *before* the
+//! full pyramid's border reset: the reader drops the face voxels itself
+//! (`stencil::CompactGaussStencils`). Level 0 is not stored (it is the labels' coefficients).
 //!
 //! Each level is built from the label indicators like `pyramid::build_pyramid`, with the blur
 //! evaluated only at the nodes (`AxisOperator::gaussian_at`), so a coarse level costs a fraction

@@ -244,8 +244,8 @@ mod tests {
         assert_eq!((nodes.first, nodes.count), (2, 4));
         let cr = catmull_rom(0.5);
         let want = [0.5 * cr[0], 0.5 + 0.5 * cr[1], 0.5 * cr[2], 0.5 * cr[3]];
-        for m in 0..4 {
-            assert!((nodes.weight[m] - want[m]).abs() < 1e-15, "{m}: {:?}", nodes.weight);
+        for (got, want) in nodes.weight.iter().zip(want) {
+            assert!((got - want).abs() < 1e-15, "{:?} vs {want}", nodes.weight);
         }
     }
 }
