@@ -5,8 +5,8 @@ use printvol::log::{Log, run_tool};
 use printvol::materials::Materials;
 use printvol::repnet::RepnetStencils;
 use printvol::stencil::{
-    self, BoxStencils, COMPACT_DEFAULT_QUALITY, CompactGaussStencils, GaussStencils, StencilFiles, StencilOutput,
-    StencilSource,
+    self, BoxStencils, COMPACT_DEFAULT_QUALITY, COMPACT_MAX_QUALITY, CompactGaussStencils, GaussStencils, StencilFiles,
+    StencilOutput, StencilSource,
 };
 use printvol::volume::Volume;
 use printvol::{Error, Result};
@@ -43,7 +43,8 @@ enum Source {
 /// mean of the 2×2×2 voxels around it); centres outside the volume are clamped to the nearest
 /// edge voxel (thesis §3.2).
 /// gauss-compact: the same cells without a pyramid file. Builds in memory, from the volume, each
-/// level l ≥ 1 on nodes 2^(l−1−Q) voxels apart (at least 1; --quality Q) and only in the blocks
+/// level l ≥ 1 on nodes 2^(l−1−Q) voxels apart (half that from level 5 on, at least 1;
+/// --quality Q, default 2) and only in the blocks
 /// of 8³ nodes these positions' stencils read. Levels at one voxel are exact (up to f32 sums),
 /// the coarser ones interpolated by Catmull–Rom cubics; level 0 comes from the labels.
 ///
@@ -81,9 +82,9 @@ struct Args {
     pyramid: Option<PathBuf>,
 
     /// For --source gauss-compact: level l ≥ 1 (SD 2^(l−1) voxels) is stored on nodes
-    /// SD/2^Q apart (at least one voxel) and interpolated; higher is closer to the full pyramid
-    /// and larger (README "At print size").
-    #[arg(long, value_name = "Q", value_parser = clap::value_parser!(u32).range(0..=7))]
+    /// SD/2^Q apart (SD/2^(Q+1) from level 5 on; at least one voxel) and interpolated; higher is
+    /// closer to the full pyramid and larger (README "At print size").
+    #[arg(long, value_name = "Q", value_parser = clap::value_parser!(u32).range(0..=COMPACT_MAX_QUALITY as i64))]
     quality: Option<u32>,
 
     /// Representation networks for --source repnet: DIR/0, DIR/1, DIR/2 (train-repnet volume
@@ -156,6 +157,7 @@ fn run(args: &Args) -> Result<()> {
                 "pyramid",
                 json!({"quality": quality, "bytes": bytes,
                 "bytes_per_voxel": bytes as f64 / volume.len() as f64, "levels": source.summary(),
+                "peak_rss_mib": printvol::log::peak_rss_mib(),
                 "seconds": start.elapsed().as_secs_f64()}),
             );
             Box::new(source)

@@ -41,7 +41,9 @@ mod read;
 
 pub use boxes::BoxStencils;
 pub use gauss::GaussStencils;
-pub use gauss_compact::{CompactGaussStencils, DEFAULT_QUALITY as COMPACT_DEFAULT_QUALITY};
+pub use gauss_compact::{
+    CompactGaussStencils, DEFAULT_QUALITY as COMPACT_DEFAULT_QUALITY, MAX_QUALITY as COMPACT_MAX_QUALITY,
+};
 pub use read::StencilReader;
 
 use crate::filters::pyramid::LEVELS;
