@@ -13,10 +13,13 @@ RPNN_MODEL_REPNET ?= data/models/m34-repnet
 # about 5x faster; held-out error unchanged, README). Recorded in settings.txt unless f32.
 RPNN_PRECISION ?= f32
 RPNN_PRECISION_SETTING := $(if $(filter-out f32,$(RPNN_PRECISION)), precision=$(RPNN_PRECISION))
-# Config C's representation (issue 14): `grid`, a prefiltered multiresolution feature grid with a
-# small decoder, one model for the three colour channels (data/configs/repnet/grid.json), or `mlp`,
-# the thesis's networks, one per channel: Table 5.8 for the complex sphere, Table 5.6 for the slabs.
-REPRESENTATION ?= grid
+# Config C's representation (issue 14): `mlp`, the thesis's networks, one per channel (Table 5.8 for
+# the complex sphere, Table 5.6 for the slabs), or `grid`, a prefiltered multiresolution feature grid
+# with a small decoder, one model for the three colour channels (data/configs/repnet/grid.json). The
+# default is the one with the lower C vs D error on the test volumes: mlp (docs/repnet.md, section
+# 6; the grid is 4× faster and better at levels 0–2, worse at the coarse levels, and the appearance
+# network magnifies that).
+REPRESENTATION ?= mlp
 REPNET_CONFIG_grid := data/configs/repnet/grid.json
 REPNET_CONFIG_mlp  := data/configs/repnet/$(if $(filter sphere5mm9,$(VOLUME)),table-5.8,table-5.6).json
 REPNET_CONFIG ?= $(REPNET_CONFIG_$(REPRESENTATION))
@@ -71,6 +74,7 @@ SLURM_FLAGS = $(if $(SLURM_PARTITION),--partition $(SLURM_PARTITION)) $(if $(SLU
 SLURM_MAKE_VARS = VOLUME=$(VOLUME) QUALITY=$(QUALITY) SPP=$(SPP) SHARDS=$(SHARDS) RPNN_MODEL=$(RPNN_MODEL) RPNN_MODEL_GAUSS=$(RPNN_MODEL_GAUSS) RPNN_PRECISION=$(RPNN_PRECISION) BIN=$(BIN)
 
 ## config-a|b|c VOLUME=v [QUALITY=draft] [RPNN_MODEL=DIR] -- box / Gaussian / representation-network stencils -> RPNN
+## config-c VOLUME=v REPRESENTATION=mlp|grid -- C's representation: the thesis's MLP (default) or the feature grid
 ## a config reruns when its inputs or its settings change (out/v/config-x/settings.txt)
 config-a: $(OUT)/config-a/appearance.vdb $(OUT)/config-a/appearance.png
 config-b: $(OUT)/config-b/appearance.vdb $(OUT)/config-b/appearance.png

@@ -94,11 +94,6 @@ pub struct GridEncoding {
     /// Features start uniform in [−x, x].
     #[serde(default = "default_init_range")]
     pub init_range: f64,
-    /// Training only: a query of SD σ updates only the levels whose spacing is at most
-    /// max(`base_spacing`, band·σ), so that the fine queries do not pull the coarse levels away from
-    /// the blurred values that only they hold; absent: every level (the exact gradient).
-    #[serde(default)]
-    pub gradient_band: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -555,7 +550,6 @@ impl FeatureGrid {
         ws: &mut GridWorkspace,
         n: usize,
         decoder_grad: &mut [f32],
-        band: Option<f64>,
         table: &mut dyn FnMut(u32, f32, &[f32]),
     ) {
         let (d, f, g, i) = (self.dims(), self.features(), self.levels.len(), self.config.decoder_inputs());
@@ -563,9 +557,7 @@ impl FeatureGrid {
         self.decoder.backward_to_input(&params[self.decoder_offset..], &mut ws.decoder, n, decoder_grad);
         for r in 0..n {
             let d_inputs = &ws.decoder.grad_a[r * i..(r + 1) * i];
-            // With a band, levels coarser than band·SD (at least the finest) take no gradient.
-            let coarsest = band.map_or(f64::INFINITY, |b| (b * ws.sd[r] as f64).max(self.levels[0].spacing));
-            for k in (0..g).take_while(|&k| self.levels[k].spacing <= coarsest) {
+            for k in 0..g {
                 let at = (r * g + k) * corners;
                 for corner in 0..corners {
                     let weight = ws.weights[at + corner];
@@ -581,7 +573,7 @@ impl FeatureGrid {
     pub fn backward_with(&self, params: &[f32], ws: &mut GridWorkspace, n: usize, grad: &mut [f32]) {
         let f = self.features();
         let (tables, decoder) = grad.split_at_mut(self.decoder_offset);
-        self.backward_into(params, ws, n, decoder, None, &mut |row, weight, d_feature| {
+        self.backward_into(params, ws, n, decoder, &mut |row, weight, d_feature| {
             let at = row as usize * f;
             for (x, &dv) in tables[at..at + f].iter_mut().zip(d_feature) {
                 *x += weight * dv;
@@ -600,8 +592,7 @@ impl FeatureGrid {
         let (mut rows, mut grads) = (std::mem::take(&mut ws.table_rows), std::mem::take(&mut ws.table_grads));
         rows.clear();
         grads.clear();
-        let band = self.config.encoding.gradient_band;
-        self.backward_into(&self.params, ws, n, decoder_grad, band, &mut |row, weight, d_feature| {
+        self.backward_into(&self.params, ws, n, decoder_grad, &mut |row, weight, d_feature| {
             rows.push(row);
             grads.extend(d_feature.iter().map(|&dv| weight * dv));
         });
@@ -726,7 +717,6 @@ mod tests {
                 log2_hashmap_size: hash,
                 prefilter_scale: prefilter,
                 init_range: 0.5,
-                gradient_band: None,
             },
             network: Decoder { hidden_layers: 2, width: 5, output_dimensions: 2, final_activation: "sigmoid".into() },
             optimiser: Optimiser {
