@@ -696,11 +696,6 @@ impl FeatureGrid {
         }
         Ok(())
     }
-
-    /// Bytes of the stored parameters (f32).
-    pub fn size_bytes(&self) -> usize {
-        self.params.len() * 4
-    }
 }
 
 #[cfg(test)]
@@ -844,6 +839,37 @@ mod tests {
             }
             assert!(checked > grid.parameter_count() * 9 / 10 && nonzero_grid > 20, "{checked} {nonzero_grid}");
         }
+    }
+
+    /// Training's list of table rows sums to the exact backward pass's table gradient, and the
+    /// decoder's part is the same.
+    #[test]
+    fn the_sparse_table_gradient_is_the_exact_one() {
+        let grid = FeatureGrid::new(&tiny(Some(5), 1.5), &[5, 4, 9], 2).unwrap();
+        let queries = [([1.2f32, 0.4, 7.7], 0.0f32), ([3.9, 2.5, 0.1], 1.0), ([2.0, 2.0, 4.0], 4.0)];
+        let mut ws = grid.workspace(3);
+        for (r, (u, sd)) in queries.iter().enumerate() {
+            grid.set_query_cells(&mut ws, r, u, *sd);
+        }
+        let c = [0.3f32, -0.7, 1.1, 0.2, -0.4, 0.9];
+        let mut exact = vec![0.0f32; grid.parameter_count()];
+        grid.forward(&mut ws, 3);
+        grid.output_gradient(&mut ws, 3).copy_from_slice(&c);
+        grid.backward(&mut ws, 3, &mut exact);
+        let mut decoder = vec![0.0f32; grid.parameter_count() - grid.decoder_offset];
+        grid.forward(&mut ws, 3);
+        grid.output_gradient(&mut ws, 3).copy_from_slice(&c);
+        grid.backward_sparse(&mut ws, 3, &mut decoder);
+        let f = grid.features();
+        let mut tables = vec![0.0f32; grid.decoder_offset];
+        for (&row, values) in ws.table_rows.iter().zip(ws.table_grads.chunks_exact(f)) {
+            for (g, &v) in tables[row as usize * f..(row as usize + 1) * f].iter_mut().zip(values) {
+                *g += v;
+            }
+        }
+        assert_eq!(&exact[..grid.decoder_offset], &tables[..]);
+        assert_eq!(&exact[grid.decoder_offset..], &decoder[..]);
+        assert!(tables.iter().filter(|&&g| g != 0.0).count() > 20);
     }
 
     /// The input gradient (coordinates and SD) against central differences.
