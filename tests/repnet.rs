@@ -217,6 +217,11 @@ fn tiny_pyramid(dir: &Path) -> (PathBuf, Vec<f32>) {
     (path, data)
 }
 
+/// Every voxel of [`tiny_pyramid`]'s 4 × 5 × 6 grid, (z, y, x) in C order.
+fn tiny_pyramid_voxels() -> Vec<i32> {
+    (0..4).flat_map(|z| (0..5).flat_map(move |y| (0..6).flat_map(move |x| [z, y, x]))).collect()
+}
+
 #[test]
 fn volume_training_query_and_render() {
     let tmp = tempfile::tempdir().unwrap();
@@ -244,16 +249,8 @@ fn volume_training_query_and_render() {
     assert_eq!(cfg["domain"]["shape"], serde_json::json!([4, 5, 6]));
     assert_eq!(cfg["domain"]["output_max"][1], 0.0);
     // Query every voxel of level 1 and compare with the pyramid and with render.
-    let mut positions = Vec::new();
-    for z in 0..4 {
-        for y in 0..5 {
-            for x in 0..6 {
-                positions.extend([z, y, x]);
-            }
-        }
-    }
     let p = tmp.path().join("p.npy");
-    write_array(&p, &[120, 3], &positions).unwrap();
+    write_array(&p, &[120, 3], &tiny_pyramid_voxels()).unwrap();
     let q = tmp.path().join("q.npy");
     run_ok(EXE, &["query", "--model", s(&out), "--positions", s(&p), "--level", "1", "-o", s(&q)]);
     let got = read_array::<f32>(&q).unwrap();
@@ -677,16 +674,8 @@ fn grid_representation_trains_queries_and_is_reproducible() {
     assert_eq!(cfg["config"]["encoding"]["levels"], 3);
     // Every level of every channel within 5 % of the channel's maximum (normalised RMSE).
     let (levels, cells) = (3, 120);
-    let mut positions = Vec::new();
-    for z in 0..4 {
-        for y in 0..5 {
-            for x in 0..6 {
-                positions.extend([z, y, x]);
-            }
-        }
-    }
     let p = tmp.path().join("p.npy");
-    write_array(&p, &[cells, 3], &positions).unwrap();
+    write_array(&p, &[cells, 3], &tiny_pyramid_voxels()).unwrap();
     for level in 0..levels {
         let q = tmp.path().join(format!("q{level}.npy"));
         run_ok(EXE, &["query", "--model", s(&out), "--positions", s(&p), "--level", &level.to_string(), "-o", s(&q)]);

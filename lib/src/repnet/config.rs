@@ -27,16 +27,16 @@ use std::path::Path;
 fn default_skip() -> usize {
     4
 }
-fn default_final() -> String {
+pub(super) fn default_final() -> String {
     "sigmoid".into()
 }
 fn default_log() -> String {
     "No log".into()
 }
-fn default_epochs() -> usize {
+pub(super) fn default_epochs() -> usize {
     15
 }
-fn default_range() -> [f32; 2] {
+pub(super) fn default_range() -> [f32; 2] {
     [0.05, 0.95]
 }
 

@@ -47,20 +47,11 @@ fn default_prefilter_scale() -> f64 {
 fn default_init_range() -> f64 {
     1e-4
 }
-fn default_final() -> String {
-    "sigmoid".into()
-}
 fn default_beta2() -> f64 {
     0.99
 }
 fn default_epsilon() -> f64 {
     1e-15
-}
-fn default_epochs() -> usize {
-    15
-}
-fn default_range() -> [f32; 2] {
-    [0.05, 0.95]
 }
 
 /// A `grid` representation's settings: `{"representation": "grid", "encoding": {…}, "network":
@@ -104,7 +95,7 @@ pub struct Decoder {
     pub width: usize,
     /// 2 for (σs, σa), 6 for all three colour channels, 3 for an RGB image.
     pub output_dimensions: usize,
-    #[serde(default = "default_final")]
+    #[serde(default = "super::config::default_final")]
     pub final_activation: String,
 }
 
@@ -119,13 +110,13 @@ pub struct Optimiser {
     pub beta2: f64,
     #[serde(default = "default_epsilon")]
     pub epsilon: f64,
-    #[serde(default = "default_epochs")]
+    #[serde(default = "super::config::default_epochs")]
     pub epochs: usize,
     #[serde(default)]
     pub restarts: usize,
     #[serde(default)]
     pub super_sampling: bool,
-    #[serde(default = "default_range")]
+    #[serde(default = "super::config::default_range")]
     pub output_range: [f32; 2],
 }
 

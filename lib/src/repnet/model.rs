@@ -422,17 +422,14 @@ impl Model {
             ));
         }
         let file: ModelFile = serde_json::from_value(value).map_err(|e| Error::format(&config_path, e.to_string()))?;
-        let config = match file.representation.as_str() {
-            "mlp" => RepresentationConfig::Mlp(
-                serde_json::from_value(file.config).map_err(|e| Error::format(&config_path, e.to_string()))?,
-            ),
-            grid::KIND => RepresentationConfig::Grid(
-                serde_json::from_value(file.config).map_err(|e| Error::format(&config_path, e.to_string()))?,
-            ),
-            other => {
-                return Err(Error::format(&config_path, format!("representation {other:?} is neither mlp nor grid")));
-            }
-        };
+        let config =
+            RepresentationConfig::from_value(file.config).map_err(|e| Error::format(&config_path, e.to_string()))?;
+        if config.kind() != file.representation {
+            return Err(Error::format(
+                &config_path,
+                format!("representation is {:?} but its config is a {}'s", file.representation, config.kind()),
+            ));
+        }
         config.validate().map_err(|e| Error::format(&config_path, e.to_string()))?;
         if file.domain.level_sd.is_empty() {
             return Err(Error::format(&config_path, "domain.level_sd is empty"));
