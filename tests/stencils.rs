@@ -422,7 +422,10 @@ fn bad_input_fails_cleanly_and_writes_nothing() {
 /// Config C: stencils from three trained representation networks. Level-0 cells are voxel centres,
 /// so they must equal `train-repnet query` at those voxels (another code path, through the
 /// command line, with cells outside clamped to the edge voxels, as Config B clamps); every level must
-/// equal the library's query at the cell centres computed here from docs/rpnn.md §2.2.
+/// equal the library's query at the cell centres computed here from docs/rpnn.md §2.2. The pyramid
+/// of `blur-pyramid` holds its faces at 0, so the models know them as zero and the stencils follow
+/// the pyramid there: 0 on a face voxel, and half the first interior voxel's value half a voxel
+/// from it.
 #[test]
 fn repnet_stencils_query_the_networks_at_the_cell_centres() {
     let dir = tempfile::tempdir().unwrap();
@@ -457,6 +460,8 @@ fn repnet_stencils_query_the_networks_at_the_cell_centres() {
             ],
         );
     }
+    let model_config = std::fs::read_to_string(models.join("0/config.json")).unwrap();
+    assert!(model_config.contains("\"zero_faces\": true"), "{model_config}");
     let prefix = d.join("rep");
     run_ok(
         EXE,
@@ -505,15 +510,19 @@ fn repnet_stencils_query_the_networks_at_the_cell_centres() {
             ],
         );
         let want = npy::read_array::<f32>(&q).unwrap().data;
+        let on_face = |i: usize| (0..3).any(|a| cells[3 * i + a] == 0 || cells[3 * i + a] as usize + 1 == shape[a]);
+        let mut faces = 0;
         for (i, _) in centres.iter().enumerate() {
             for cell in 0..162 {
+                faces += on_face(i * 162 + cell) as usize;
                 for v in 0..2 {
                     let g = got.data[i * per_voxel + index(c, 0, cell / 18, cell / 6 % 3, cell % 6, v)];
-                    let w = want[(i * 162 + cell) * 2 + v].max(0.0);
+                    let w = if on_face(i * 162 + cell) { 0.0 } else { want[(i * 162 + cell) * 2 + v].max(0.0) };
                     assert!((g - w).abs() <= 1e-5 * w.abs().max(1e-3), "voxel {i} channel {c} cell {cell}: {g} vs {w}");
                 }
             }
         }
+        assert!(faces > 0, "the test's level-0 cells reach no face");
     }
 
     // The command line queries each distinct centre once (RepnetStencils::prepare); per voxel,
@@ -531,21 +540,36 @@ fn repnet_stencils_query_the_networks_at_the_cell_centres() {
         );
     }
 
-    // Every level against the library at centres s + i·k + k/2, clamped to the edge voxels' centres.
+    // Every level against the library at centres s + i·k + k/2, clamped to the edge voxels' centres;
+    // within a voxel of a face, asked at the first interior voxel's centre and weighted by the
+    // distance from the face voxel's centre (the pyramid's linear interpolation towards its 0).
     let model = printvol::repnet::Model::load(&models.join("1")).unwrap();
     let (i, p) = (5, centres[5]);
+    let mut weights_seen = [0usize; 3]; // 0, strictly between, 1
     for level in 0..LEVELS {
         let k = 1i64 << level;
         let start = |a: usize, cells: i64| p[a] as i64 - (cells * k) / 2;
         let mut positions = Vec::new();
+        let mut weights = Vec::new();
         for z in 0..9 {
             for y in 0..3 {
                 for x in 0..6 {
+                    let mut weight = 1.0f32;
                     let c = [(0, z, 9), (1, y, 3), (2, x, 6)].map(|(a, j, n)| {
                         let len = shape[a] as f64;
-                        (((start(a, n) + j * k) as f64 + 0.5 * k as f64).clamp(0.5, len - 0.5) / len) as f32
+                        let centre = ((start(a, n) + j * k) as f64 + 0.5 * k as f64).clamp(0.5, len - 0.5);
+                        weight *= (centre - 0.5).min(len - 0.5 - centre).min(1.0) as f32;
+                        (centre.clamp(1.5, len - 1.5) / len) as f32
                     });
                     positions.push(c);
+                    weights.push(weight);
+                    weights_seen[if weight == 0.0 {
+                        0
+                    } else if weight < 1.0 {
+                        1
+                    } else {
+                        2
+                    }] += 1;
                 }
             }
         }
@@ -554,12 +578,10 @@ fn repnet_stencils_query_the_networks_at_the_cell_centres() {
         for (cell, w) in want.iter().enumerate() {
             for v in 0..2 {
                 let g = got.data[i * per_voxel + index(1, level, cell / 18, cell / 6 % 3, cell % 6, v)];
-                assert!(
-                    (g - w[v].max(0.0)).abs() <= 1e-6 * w[v].abs().max(1e-3),
-                    "level {level} cell {cell}: {g} vs {}",
-                    w[v]
-                );
+                let w = weights[cell] * w[v].max(0.0);
+                assert!((g - w).abs() <= 1e-6 * w.abs().max(1e-3), "level {level} cell {cell}: {g} vs {w}");
             }
         }
     }
+    assert!(weights_seen.iter().all(|&n| n > 0), "cells on, beside and off the faces: {weights_seen:?}");
 }

@@ -8,7 +8,9 @@ use printvol::repnet::config::RepresentationConfig;
 use printvol::repnet::data::{Channel, image_data, pyramid_data};
 use printvol::repnet::model::Representation;
 use printvol::repnet::train::{LevelMetrics, TrainingDone, level_metrics, subsample};
-use printvol::repnet::{Domain, GridData, Model, SamplePlan, TrainOptions, stencil_region, train};
+use printvol::repnet::{
+    Domain, GridData, Model, SamplePlan, TrainOptions, drop_faces, interior_region, stencil_region, train,
+};
 use printvol::surface::Positions;
 use printvol::{Error, Result};
 use printvol_bins::{QuietArg, SeedArg};
@@ -201,6 +203,7 @@ fn run_training(
         output_max: data.output_max(),
         output_names: names,
         source: source.display().to_string(),
+        zero_faces: data.zero_faces,
     };
     let mut model = Model::new(&config, domain, args.seed.seed)
         .map_err(|e| Error::invalid(format!("{}: {e}", args.config.display())))?;
@@ -280,7 +283,21 @@ fn read_region(path: &Path, data: &GridData) -> Result<Vec<Vec<u32>>> {
     if centres.is_empty() {
         return Err(Error::format(path, "no surface voxels"));
     }
-    Ok(stencil_region(shape, &centres, data.levels()))
+    let mut region = stencil_region(shape, &centres, data.levels());
+    if data.zero_faces {
+        drop_faces(shape, &mut region);
+    }
+    Ok(region)
+}
+
+/// The cells a volume is trained on: the stencil region of `surface` if given, and never the
+/// faces of a pyramid that holds them at 0 (`None`: every cell).
+fn training_region(surface: Option<&Path>, data: &GridData) -> Result<Option<Vec<Vec<u32>>>> {
+    Ok(match surface {
+        Some(path) => Some(read_region(path, data)?),
+        None if data.zero_faces => Some(interior_region([data.shape[0], data.shape[1], data.shape[2]], data.levels())),
+        None => None,
+    })
 }
 
 /// Prints dense layers: (inputs, whether the encoded input (E values) is appended, outputs).
@@ -362,10 +379,7 @@ fn main() -> ExitCode {
         Command::Volume { pyramid, channel, surface, train } => {
             let config = read_config(&train)?;
             let data = pyramid_data(&pyramid, channel)?;
-            let region = match &surface {
-                Some(path) => Some(read_region(path, &data)?),
-                None => None,
-            };
+            let region = training_region(surface.as_deref(), &data)?;
             run_training("volume", &pyramid, data, channel.output_names(), &train, config, region)?.1.commit()
         }
         Command::Eval { model, pyramid, channel, surface, max_cells, seed: SeedArg { seed } } => {
@@ -382,7 +396,11 @@ fn main() -> ExitCode {
                 )));
             }
             let max = max_cells.unwrap_or(usize::MAX);
-            let all: Vec<usize> = (0..data.cells()).collect();
+            // A pyramid's zero faces are no part of what the model represents.
+            let all: Vec<usize> = match training_region(None, &data)? {
+                Some(interior) => interior[0].iter().map(|&c| c as usize).collect(),
+                None => (0..data.cells()).collect(),
+            };
             let t0 = std::time::Instant::now();
             let whole: Vec<LevelMetrics> = (0..data.levels())
                 .map(|l| level_metrics(&m, &data, l, &subsample(&all, max, seed, 100 + l as u64)))

@@ -53,7 +53,15 @@ pub fn image_data(path: &Path, levels: &[f64]) -> Result<GridData> {
             }
         }
     }
-    Ok(GridData { shape: vec![h, w], level_sd: levels.to_vec(), outputs: 3, values, peak: vec![1.0; 3], clip: true })
+    Ok(GridData {
+        shape: vec![h, w],
+        level_sd: levels.to_vec(),
+        outputs: 3,
+        values,
+        peak: vec![1.0; 3],
+        clip: true,
+        zero_faces: false,
+    })
 }
 
 /// Which colour channel(s) of a pyramid: 0, 1, 2 (R, G, B) or all three (6 outputs).
@@ -139,7 +147,26 @@ pub fn pyramid_data(path: &Path, channel: Channel) -> Result<GridData> {
             }
         }
     }
-    let mut data = GridData { shape, level_sd, outputs, values, peak: vec![], clip: false };
+    let zero_faces = faces_are_zero(&array.data, [shape[0], shape[1], shape[2]]);
+    let mut data = GridData { shape, level_sd, outputs, values, peak: vec![], clip: false, zero_faces };
     data.peak = data.output_max();
     Ok(data)
+}
+
+/// Whether every (channel, level) block of a (3, levels, z, y, x, 2) pyramid holds exactly 0 on
+/// the volume's six faces: read from the data, so it holds whatever wrote the file.
+fn faces_are_zero(pyramid: &[f32], shape: [usize; 3]) -> bool {
+    let [nz, ny, nx] = shape;
+    let on_face =
+        |z: usize, y: usize, x: usize| z == 0 || z + 1 == nz || y == 0 || y + 1 == ny || x == 0 || x + 1 == nx;
+    pyramid.chunks_exact(2 * nz * ny * nx).all(|block| {
+        (0..nz).all(|z| {
+            (0..ny).all(|y| {
+                (0..nx).filter(|&x| on_face(z, y, x)).all(|x| {
+                    let i = 2 * ((z * ny + y) * nx + x);
+                    block[i] == 0.0 && block[i + 1] == 0.0
+                })
+            })
+        })
+    })
 }

@@ -20,6 +20,6 @@ pub mod train;
 
 pub use config::Config;
 pub use model::{Domain, Model};
-pub use sampling::{SamplePlan, stencil_region};
+pub use sampling::{SamplePlan, drop_faces, interior_region, stencil_region};
 pub use stencils::RepnetStencils;
 pub use train::{GridData, TrainOptions, TrainSummary, evaluate, evaluate_per_level, train};

@@ -32,6 +32,11 @@ pub struct Domain {
     pub output_names: Vec<String>,
     /// The file it was trained on and, for volumes, the colour channel(s).
     pub source: String,
+    /// A volume whose six faces are 0 by definition (the Gaussian pyramid's border reset): the
+    /// model was trained inside them only, and [`super::RepnetStencils`] answers them with 0,
+    /// interpolating towards them as the pyramid's stencils do. Absent (false) in older models.
+    #[serde(default)]
+    pub zero_faces: bool,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]

@@ -15,6 +15,10 @@
 //!   clipped to the volume.
 //!
 //! Both combine: the per-level counts then apply to the region's cells.
+//!
+//! A volume whose faces are 0 by definition (`GridData::zero_faces`) is trained inside them only
+//! ([`drop_faces`], [`interior_region`]): the step from the blurred field one voxel in to the
+//! face's 0 is no part of the field, and a grid with nodes 16–64 voxels apart cannot make it.
 
 use crate::stencil::PATCH;
 
@@ -81,6 +85,26 @@ pub fn stencil_region(shape: [usize; 3], centres: &[[usize; 3]], levels: usize) 
         .collect()
 }
 
+/// Removes the cells on the six faces of `shape` (z, y, x) from every level's list.
+pub fn drop_faces(shape: [usize; 3], region: &mut [Vec<u32>]) {
+    for cells in region.iter_mut() {
+        cells.retain(|&c| is_interior(shape, c as usize));
+    }
+}
+
+/// For each of `levels` levels, every cell of `shape` off its six faces, in C order.
+pub fn interior_region(shape: [usize; 3], levels: usize) -> Vec<Vec<u32>> {
+    let cells = shape.iter().product::<usize>();
+    let interior: Vec<u32> = (0..cells).filter(|&c| is_interior(shape, c)).map(|c| c as u32).collect();
+    vec![interior; levels]
+}
+
+fn is_interior(shape: [usize; 3], flat: usize) -> bool {
+    let [_, ny, nx] = shape;
+    let at = [flat / (ny * nx), flat / nx % ny, flat % nx];
+    (0..3).all(|a| at[a] > 0 && at[a] + 1 < shape[a])
+}
+
 /// Along axis `a`: v ← any(mask[c] for c ∈ [v + lo, v + hi]) (clipped), via prefix counts.
 fn dilate_axis(mask: &mut [bool], shape: [usize; 3], strides: [usize; 3], a: usize, lo: i64, hi: i64) {
     let n = shape[a];
@@ -123,6 +147,19 @@ mod tests {
         let r2 = stencil_region(shape, &[c, [0, 0, 0]], 1);
         assert_eq!(r2[0].len(), 9 * 3 * 6 + 5 * 2 * 3);
         assert!(r2[0].windows(2).all(|w| w[0] < w[1]));
+    }
+
+    #[test]
+    fn faces_are_dropped() {
+        let shape = [3, 4, 5];
+        let interior = interior_region(shape, 2);
+        // Only z = 1, y ∈ {1, 2}, x ∈ {1, 2, 3}.
+        let want: Vec<u32> = [1, 2].iter().flat_map(|&y| (1..4).map(move |x| (20 + y * 5 + x) as u32)).collect();
+        assert_eq!(interior, vec![want.clone(), want.clone()]);
+        let mut all = vec![(0..60).collect::<Vec<u32>>()];
+        drop_faces(shape, &mut all);
+        assert_eq!(all[0], want);
+        assert!(interior_region([2, 5, 5], 1)[0].is_empty());
     }
 
     #[test]

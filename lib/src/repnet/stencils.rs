@@ -9,6 +9,14 @@
 //! the axis length. (The thesis clamps normalised positions to [0, 1], half a voxel further out;
 //! clamping like Config B keeps B and C comparable. The volume's border is air either way.)
 //!
+//! A model of a pyramid whose faces are 0 (`Domain::zero_faces`, the Gaussian pyramid's border
+//! reset) was trained inside them only, and its stencils follow the pyramid's own rule there: a
+//! cell centre on a face voxel is 0, and one between a face voxel and the first interior voxel
+//! (at half a voxel, the coarse levels' centres) is the linear interpolation of the two, so the
+//! model is asked at the interior voxel and its answer weighted by the interior voxel's share,
+//! per axis. This matters most at the coarse levels, whose cells mostly lie outside the volume
+//! and are clamped onto its faces: without the rule they carry the field from one voxel in.
+//!
 //! Neighbouring surface voxels ask for many of the same centres (every centre is a multiple of
 //! half a voxel, and clamping folds the outer cells of the coarse levels onto the faces), so
 //! [`RepnetStencils::prepare`] collects the distinct centres of a whole position set per level and
@@ -33,7 +41,17 @@ pub struct RepnetStencils {
     /// Either three two-output models (R, G, B) or one six-output model.
     models: Vec<Model>,
     shape: [usize; 3],
+    /// The models' `Domain::zero_faces` (they agree).
+    zero_faces: bool,
     table: Option<QueryTable>,
+}
+
+/// One cell's query: the doubled centre the models are asked at, and the factor on their answer
+/// (0, 1/2 or 1 per axis; 0: not asked at all).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct CellQuery {
+    doubled: [i64; 3],
+    weight: f32,
 }
 
 /// The distinct cell centres of a position set and the networks' values there.
@@ -68,12 +86,19 @@ impl RepnetStencils {
                 ));
             }
         }
+        let zero_faces = models[0].domain.zero_faces;
+        if let Some(i) = models.iter().position(|m| m.domain.zero_faces != zero_faces) {
+            return Err(Error::format(
+                dir.join(i.to_string()).join("config.json"),
+                "its zero_faces differs from channel 0's: the channels were trained on different pyramids",
+            ));
+        }
         if shape.iter().any(|&n| 2 * n >= 1 << KEY_BITS) {
             return Err(Error::invalid(format!(
                 "volume shape {shape:?}: an axis of 2^20 voxels or more is not supported"
             )));
         }
-        Ok(RepnetStencils { models, shape, table: None })
+        Ok(RepnetStencils { models, shape, zero_faces, table: None })
     }
 
     /// Queries every distinct cell centre of the stencils of `positions` once, so that `fill`
@@ -82,8 +107,10 @@ impl RepnetStencils {
     pub fn prepare(&mut self, positions: &[[usize; 3]], progress: &ProgressBar) -> u64 {
         let keys: Vec<Vec<u64>> = (0..LEVELS)
             .map(|level| {
-                let mut keys: Vec<u64> =
-                    positions.par_iter().flat_map_iter(|&c| self.centres(c, level).map(pack)).collect();
+                let mut keys: Vec<u64> = positions
+                    .par_iter()
+                    .flat_map_iter(|&c| self.cells(c, level).filter(|q| q.weight > 0.0).map(|q| pack(q.doubled)))
+                    .collect();
                 keys.par_sort_unstable();
                 keys.dedup();
                 keys
@@ -115,18 +142,31 @@ impl RepnetStencils {
         evaluations
     }
 
-    /// The doubled, clamped centres (z, y, x) of the 162 cells of `level` around `centre`, in
-    /// cell order. Doubling keeps them integers: a centre is s + i·k + k/2, clamped to
-    /// [0.5, n − 0.5].
-    fn centres(&self, centre: [usize; 3], level: usize) -> impl Iterator<Item = [i64; 3]> + use<> {
+    /// The queries of the 162 cells of `level` around `centre`, in cell order. A cell's centre is
+    /// s + i·k + k/2, clamped to [0.5, n − 0.5] and doubled, which keeps it an integer (voxel v's
+    /// centre is 2v + 1). With zero faces, a centre on a face voxel gets weight 0, and one half a
+    /// voxel inside it is moved onto the first interior voxel's centre with weight 1/2.
+    fn cells(&self, centre: [usize; 3], level: usize) -> impl Iterator<Item = CellQuery> + use<> {
         let k = kernel(level);
-        let shape = self.shape;
-        let axis = move |a: usize, i: usize| {
+        let (shape, zero_faces) = (self.shape, self.zero_faces);
+        let axis = move |a: usize, i: usize| -> (i64, f32) {
+            let n = shape[a] as i64;
             let start = level_start(centre[a] as i64, PATCH[a], level);
-            (2 * (start + i as i64 * k) + k).clamp(1, 2 * shape[a] as i64 - 1)
+            let doubled = (2 * (start + i as i64 * k) + k).clamp(1, 2 * n - 1);
+            if !zero_faces {
+                return (doubled, 1.0);
+            }
+            if n < 3 {
+                return (doubled, 0.0);
+            }
+            // Half voxels from the nearer face voxel's centre, at most 2 (a whole voxel).
+            let inside = (doubled - 1).min(2 * n - 1 - doubled).min(2);
+            (doubled.clamp(3, 2 * n - 3), inside as f32 * 0.5)
         };
         (0..CELLS).map(move |cell| {
-            [axis(0, cell / (PATCH[1] * PATCH[2])), axis(1, cell / PATCH[2] % PATCH[1]), axis(2, cell % PATCH[2])]
+            let at = [cell / (PATCH[1] * PATCH[2]), cell / PATCH[2] % PATCH[1], cell % PATCH[2]];
+            let [(z, wz), (y, wy), (x, wx)] = [0, 1, 2].map(|a| axis(a, at[a]));
+            CellQuery { doubled: [z, y, x], weight: wz * wy * wx }
         })
     }
 
@@ -149,30 +189,40 @@ impl StencilSource for RepnetStencils {
     fn fill(&self, centre: [usize; 3], out: &mut [f32]) {
         for (m, model) in self.models.iter().enumerate() {
             let o = model.outputs();
-            // Values of the 9 × 162 cells, level-major, o per cell: looked up or queried now.
+            // Values of the 9 × 162 cells, level-major, o per cell, weighted: looked up or queried now.
             let values: Vec<f32> = match &self.table {
                 Some(table) => (0..LEVELS)
                     .flat_map(|level| {
                         let keys = &table.keys[level];
                         let values = &table.values[m][level];
-                        self.centres(centre, level).flat_map(move |c| {
-                            let i =
-                                keys.binary_search(&pack(c)).expect("prepare() saw every centre of these positions");
-                            values[i * o..(i + 1) * o].iter().copied()
+                        self.cells(centre, level).flat_map(move |q| {
+                            let row = (q.weight > 0.0).then(|| {
+                                let i = keys
+                                    .binary_search(&pack(q.doubled))
+                                    .expect("prepare() saw every centre of these positions");
+                                &values[i * o..(i + 1) * o]
+                            });
+                            (0..o).map(move |j| row.map_or(0.0, |r| q.weight * r[j]))
                         })
                     })
                     .collect(),
                 None => {
                     let mut positions = Vec::with_capacity(LEVELS * CELLS * 3);
                     let mut sigma = Vec::with_capacity(LEVELS * CELLS * 3);
+                    let mut weights = Vec::with_capacity(LEVELS * CELLS);
                     for level in 0..LEVELS {
                         let s = model.level_sigma(level);
-                        for c in self.centres(centre, level) {
-                            positions.extend_from_slice(&self.normalised(c));
+                        for q in self.cells(centre, level) {
+                            positions.extend_from_slice(&self.normalised(q.doubled));
                             sigma.extend_from_slice(&s);
+                            weights.push(q.weight);
                         }
                     }
-                    model.query_flat(&positions, &sigma)
+                    let mut values = model.query_flat(&positions, &sigma);
+                    for (row, w) in values.chunks_exact_mut(o).zip(&weights) {
+                        row.iter_mut().for_each(|v| *v *= w);
+                    }
+                    values
                 }
             };
             for level in 0..LEVELS {

@@ -32,6 +32,10 @@ pub struct GridData {
     pub peak: Vec<f32>,
     /// Clip predictions to [0, peak] before measuring (images).
     pub clip: bool,
+    /// A volume whose six faces hold 0 at every level and output (a Gaussian pyramid's border
+    /// reset): a value the representation need not learn, so it is trained inside them only and
+    /// the stencil source answers them with 0 (`Domain::zero_faces`).
+    pub zero_faces: bool,
 }
 
 impl GridData {
@@ -859,8 +863,15 @@ mod tests {
         };
         // 1 × 2 cells, 2 outputs, maxima 1: cell 0 = (0.5, 0.4), cell 1 = (1.0, 1.0).
         let values = vec![0.5, 0.4, 1.0, 1.0];
-        let data =
-            GridData { shape: vec![1, 2], level_sd: vec![0.0], outputs: 2, values, peak: vec![1.0; 2], clip: false };
+        let data = GridData {
+            shape: vec![1, 2],
+            level_sd: vec![0.0],
+            outputs: 2,
+            values,
+            peak: vec![1.0; 2],
+            clip: false,
+            zero_faces: false,
+        };
         let domain = Domain {
             kind: "image".into(),
             shape: vec![1, 2],
@@ -868,6 +879,7 @@ mod tests {
             output_max: data.output_max(),
             output_names: vec!["a".into(), "b".into()],
             source: "test".into(),
+            zero_faces: false,
         };
         let mut model = Model::new(&config.into(), domain, 1).unwrap();
         model.representation.params_mut().fill(0.0);
