@@ -200,6 +200,7 @@ fn build_full(root: &Path) -> Full {
             samples_per_s: 1.0,
             loss: 0.1,
             psnr: vec![Some(30.0); 9],
+            psnr_per_sample: vec![40.0; 9],
             nrmse: vec![0.01; 9],
             region_nrmse: None,
         })

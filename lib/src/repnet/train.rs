@@ -168,6 +168,10 @@ pub struct TrainingDone {
     pub loss: f64,
     /// PSNR per level (`null` where the level is reproduced exactly).
     pub psnr: Vec<Option<f64>>,
+    /// Per level: the mean of the cells' own PSNRs (`LevelMetrics::psnr_per_sample`); absent in
+    /// logs written before it was recorded.
+    #[serde(default)]
+    pub psnr_per_sample: Vec<f64>,
     pub nrmse: Vec<f64>,
     /// Per level over the stencil region, when the plan has one.
     pub region_nrmse: Option<Vec<f64>>,
@@ -186,6 +190,7 @@ impl TrainingDone {
             samples_per_s: summary.samples_per_s,
             loss: summary.final_loss,
             psnr: summary.levels.iter().map(|m| Some(m.psnr).filter(|p| p.is_finite())).collect(),
+            psnr_per_sample: summary.levels.iter().map(|m| m.psnr_per_sample).collect(),
             nrmse: summary.levels.iter().map(|m| m.nrmse).collect(),
             region_nrmse: summary.region_levels.as_ref().map(|r| r.iter().map(|m| m.nrmse).collect()),
         }
@@ -914,6 +919,7 @@ mod done_record_tests {
             samples_per_s: 50.0,
             loss: 0.1,
             psnr: vec![Some(30.0), None],
+            psnr_per_sample: vec![41.0, 100.0],
             nrmse: vec![0.01, 0.0],
             region_nrmse: None,
         };
