@@ -769,3 +769,69 @@ fn grid_config_and_model_kind_errors() {
         Some(&q),
     );
 }
+
+/// A pyramid whose faces are 0 at every level (as `blur-pyramid`'s border reset makes them) is
+/// represented inside them only: the model says so, `eval` and training's log measure the interior
+/// (here a constant the tiny network fits, so the error is small), and a field on the faces, which
+/// it never saw, does not count against it. A pyramid with one non-zero face value is not one.
+#[test]
+fn zero_faces_are_known_and_not_trained() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = tiny_config(tmp.path(), 3, 2, false);
+    let (levels, nz, ny, nx) = (2, 5, 6, 7);
+    let mut data = Vec::new();
+    for _c in 0..3 {
+        for _l in 0..levels {
+            for z in 0..nz {
+                for y in 0..ny {
+                    for x in 0..nx {
+                        let face = z == 0 || z == nz - 1 || y == 0 || y == ny - 1 || x == 0 || x == nx - 1;
+                        data.extend(if face { [0.0f32, 0.0] } else { [4.0, 1.0] });
+                    }
+                }
+            }
+        }
+    }
+    let pyr = tmp.path().join("faces.npy");
+    write_array(&pyr, &[3, levels, nz, ny, nx, 2], &data).unwrap();
+    let out = tmp.path().join("m");
+    let train = |pyr: &Path, out: &Path| {
+        run_ok(
+            EXE,
+            &[
+                "volume",
+                "--pyramid",
+                s(pyr),
+                "--channel",
+                "0",
+                "--config",
+                s(&config),
+                "--epochs",
+                "40",
+                "--quiet",
+                "-o",
+                s(out),
+            ],
+        );
+        let cfg: Value = serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
+        cfg["domain"]["zero_faces"].as_bool().unwrap()
+    };
+    assert!(train(&pyr, &out));
+    let done = log_records(&out).into_iter().find(|r| r["event"] == "done").unwrap();
+    // Every level's training samples are the 3 × 4 × 5 interior cells: 60 per level and epoch.
+    let start = log_records(&out).into_iter().find(|r| r["event"] == "start").unwrap();
+    assert_eq!(start["samples_per_epoch"], 2 * 60);
+    let eval = run_ok(EXE, &["eval", "--model", s(&out), "--pyramid", s(&pyr), "--channel", "0"]);
+    let rec: Value = serde_json::from_str(String::from_utf8(eval.stdout).unwrap().lines().next().unwrap()).unwrap();
+    assert_eq!(rec["cells"], 210);
+    for level in 0..levels {
+        let (logged, evaluated) = (done["nrmse"][level].as_f64().unwrap(), rec["nrmse"][level].as_f64().unwrap());
+        // 0 on the faces against a fitted interior constant would be an nRMSE near 0.8.
+        assert!(logged < 0.1 && evaluated < 0.1, "level {level}: nRMSE logged {logged}, eval {evaluated}");
+    }
+    // One face value that is not 0: an ordinary pyramid, trained and measured everywhere.
+    data[1] = 0.5;
+    let pyr2 = tmp.path().join("not-faces.npy");
+    write_array(&pyr2, &[3, levels, nz, ny, nx, 2], &data).unwrap();
+    assert!(!train(&pyr2, &tmp.path().join("m2")));
+}

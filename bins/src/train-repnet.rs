@@ -397,10 +397,7 @@ fn main() -> ExitCode {
             }
             let max = max_cells.unwrap_or(usize::MAX);
             // A pyramid's zero faces are no part of what the model represents.
-            let all: Vec<usize> = match training_region(None, &data)? {
-                Some(interior) => interior[0].iter().map(|&c| c as usize).collect(),
-                None => (0..data.cells()).collect(),
-            };
+            let all = data.represented_cells();
             let t0 = std::time::Instant::now();
             let whole: Vec<LevelMetrics> = (0..data.levels())
                 .map(|l| level_metrics(&m, &data, l, &subsample(&all, max, seed, 100 + l as u64)))

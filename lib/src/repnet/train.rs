@@ -58,6 +58,19 @@ impl GridData {
         max
     }
 
+    /// The cells the representation stands for, in C order: all of them, or those off the faces
+    /// of a volume with zero faces.
+    pub fn represented_cells(&self) -> Vec<usize> {
+        match (self.zero_faces, self.shape.as_slice()) {
+            (true, &[nz, ny, nx]) => super::sampling::interior_region([nz, ny, nx], 1)
+                .swap_remove(0)
+                .into_iter()
+                .map(|c| c as usize)
+                .collect(),
+            _ => (0..self.cells()).collect(),
+        }
+    }
+
     pub fn validate(&self) -> Result<()> {
         if self.values.len() != self.levels() * self.cells() * self.outputs || self.levels() == 0 {
             return Err(Error::invalid("training data: values do not match shape × levels × outputs"));
@@ -598,8 +611,7 @@ pub fn train(
     };
     let p = model.representation.parameter_count();
     let mut sorted_batch: Vec<u32> = Vec::new();
-    let all_cells: Vec<usize> = (0..data.cells()).collect();
-    let eval_cells = subsample(&all_cells, options.eval_cells, options.seed, 2);
+    let eval_cells = subsample(&data.represented_cells(), options.eval_cells, options.seed, 2);
     if let Some(region) = &options.eval_region
         && (region.len() != data.levels() || region.iter().flatten().any(|&c| c as usize >= data.cells()))
     {
