@@ -3,7 +3,7 @@
 //! Small valid seed files are made once in a temporary folder (a label volume as `.npy` + sidecar,
 //! as `_discrete_volume.gz` and as `.vdb`; surface positions and faces; a pyramid; a stencil prefix;
 //! an untrained model folder; a one-volume training set; appearances; PNGs; a compare folder; the
-//! materials file). Each case copies the folder of one input, mutates one file in it (byte flips,
+//! materials file; a feature-grid representation's config and a model of it trained on the pyramid). Each case copies the folder of one input, mutates one file in it (byte flips,
 //! truncations, inserted bytes, words set to extremes, header fields set to extremes: `.npy` shape
 //! numbers, discrete-volume resolution and bounding box, JSON leaves, the safetensors header; or a
 //! numeric command-line argument set to an extreme) and runs one tool on it, under an address-space
@@ -55,6 +55,7 @@ const EVAL: &str = env!("CARGO_BIN_EXE_eval-rpnn");
 const TRAIN: &str = env!("CARGO_BIN_EXE_train-rpnn");
 const COMPARE: &str = env!("CARGO_BIN_EXE_compare");
 const TRAINING_SET: &str = env!("CARGO_BIN_EXE_make-training-set");
+const REPNET: &str = env!("CARGO_BIN_EXE_train-repnet");
 
 /// One way to run a tool: `mutate` is the seed file (relative to the seed folder; its first
 /// component is the folder copied into the case) that each case mutates, or `""` for a case that
@@ -99,6 +100,16 @@ const TARGETS: &[Target] = &[
     t("query-stencils", STENCILS, VOL_NPY, &["--source", "gauss-compact", "--volume", "@vol/vol.npy", "--positions", "@surf/positions.npy", "-o", "#s"]),
     t("query-stencils", STENCILS, "surf/positions.npy", &["--source", "gauss-compact", "--volume", "@vol/vol.npy", "--positions", "@surf/positions.npy", "-o", "#s"]),
     t("query-stencils", STENCILS, "", &["--source", "gauss-compact", "--volume", "@vol/vol.npy", "--positions", "@surf/positions.npy", "--quality", "%", "-o", "#s"]),
+    // Config C: the representation's config, its model folder, the pyramid and surface it trains on.
+    t("train-repnet", REPNET, "rep/grid.json", &["volume", "--pyramid", "@pyr/p.npy", "--channel", "all", "--config", "@rep/grid.json", "--samples", "3000", "-o", "#m"]),
+    t("train-repnet", REPNET, "pyr/p.npy", &["volume", "--pyramid", "@pyr/p.npy", "--channel", "all", "--config", "@rep/grid.json", "--samples", "3000", "-o", "#m"]),
+    t("train-repnet", REPNET, "pyr/p.json", &["volume", "--pyramid", "@pyr/p.npy", "--channel", "0", "--config", "@rep/grid.json", "--samples", "3000", "-o", "#m"]),
+    t("train-repnet", REPNET, "surf/positions.npy", &["volume", "--pyramid", "@pyr/p.npy", "--channel", "all", "--config", "@rep/grid.json", "--surface", "@surf/positions.npy", "--bandwidth-sampling", "--samples", "3000", "-o", "#m"]),
+    t("train-repnet", REPNET, "rep/m/config.json", &["volume", "--pyramid", "@pyr/p.npy", "--channel", "all", "--config", "@rep/grid.json", "--init", "@rep/m", "--samples", "3000", "-o", "#m"]),
+    t("train-repnet", REPNET, "", &["volume", "--pyramid", "@pyr/p.npy", "--channel", "all", "--config", "@rep/grid.json", "--bandwidth-sampling", "%", "--samples", "3000", "-o", "#m"]),
+    t("train-repnet", REPNET, "", &["volume", "--pyramid", "@pyr/p.npy", "--channel", "all", "--config", "@rep/grid.json", "--learning-rate", "%", "--samples", "3000", "-o", "#m"]),
+    t("query-stencils", STENCILS, "rep/m/config.json", &["--source", "repnet", "--model", "@rep/m", "--volume", "@vol/vol.npy", "--positions", "@surf/positions.npy", "-o", "#s"]),
+    t("query-stencils", STENCILS, "rep/m/weights.safetensors", &["--source", "repnet", "--model", "@rep/m", "--volume", "@vol/vol.npy", "--positions", "@surf/positions.npy", "-o", "#s"]),
     // The model folder (config.json, safetensors) and the stencil prefix.
     t("rpnn-predict", PREDICT, "model/config.json", &["--model", "@model", "--stencils", "@st/s", "-o", "#a.npy"]),
     t("rpnn-predict", PREDICT, "model/weights.safetensors", &["--model", "@model", "--stencils", "@st/s", "-o", "#a.npy"]),
@@ -335,6 +346,31 @@ fn make_seeds(root: &Path) {
         .unwrap();
     assert!(out.status.success(), "seed compare folder fails:\n{}", String::from_utf8_lossy(&out.stderr));
     std::fs::remove_dir_all(&surf_tmp).ok();
+    // A small feature grid (all three channels) and a model of it trained on the pyramid.
+    let rep = sub("rep");
+    std::fs::write(
+        rep.join("grid.json"),
+        r#"{"representation": "grid", "encoding": {"levels": 3, "features_per_level": 2},
+            "network": {"hidden_layers": 1, "width": 16, "output_dimensions": 6},
+            "optimiser": {"learning_rate": 0.02, "batch_size": 256}}"#,
+    )
+    .unwrap();
+    run_seed_tool(
+        REPNET,
+        &[
+            "volume".into(),
+            "--pyramid".into(),
+            s(&pyr.join("p.npy")),
+            "--channel".into(),
+            "all".into(),
+            "--config".into(),
+            s(&rep.join("grid.json")),
+            "--samples".into(),
+            "3000".into(),
+            "-o".into(),
+            s(&rep.join("m")),
+        ],
+    );
 }
 
 fn common_root() -> PathBuf {
