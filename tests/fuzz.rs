@@ -3,12 +3,14 @@
 //! Small valid seed files are made once in a temporary folder (a label volume as `.npy` + sidecar,
 //! as `_discrete_volume.gz` and as `.vdb`; surface positions and faces; a pyramid; a stencil prefix;
 //! an untrained model folder; a one-volume training set; appearances; PNGs; a compare folder; the
-//! materials file; a feature-grid representation's config and a model of it trained on the pyramid). Each case copies the folder of one input, mutates one file in it (byte flips,
+//! materials file; a feature-grid representation's config and a model of it trained on the
+//! pyramid). Each case copies the folder of one input, mutates one file in it (byte flips,
 //! truncations, inserted bytes, words set to extremes, header fields set to extremes: `.npy` shape
 //! numbers, discrete-volume resolution and bounding box, JSON leaves, the safetensors header; or a
 //! numeric command-line argument set to an extreme) and runs one tool on it, under an address-space
-//! limit of 4 GiB (`RLIMIT_AS`, with `PRINTVOL_MAX_ALLOCATION_BYTES=1G` so that the tools' own limit
-//! lies below it) and a timeout of 10 s. Every run must: not panic, not die from a signal, not hang,
+//! limit of 4 GiB (`RLIMIT_AS`, with `PRINTVOL_MAX_ALLOCATION_BYTES=256M` so that the tools' own
+//! limit lies below it, and a mutation that makes a volume of a few hundred million voxels, which
+//! is valid and takes minutes, is refused) and a timeout of 10 s. Every run must: not panic, not die from a signal, not hang,
 //! exit 0 or 1, leave no `*.tmp` or hidden temporary anywhere, leave nothing in its output folder
 //! when it fails, and, when it succeeds, write `.npy` float outputs without NaN.
 //!
@@ -705,7 +707,7 @@ fn run_case(seeds: &Path, work: &Path, seed: u64, case: usize) -> Outcome {
     let mut cmd = Command::new(target.exe);
     cmd.args(&args)
         .arg("--quiet")
-        .env("PRINTVOL_MAX_ALLOCATION_BYTES", "1G")
+        .env("PRINTVOL_MAX_ALLOCATION_BYTES", "256M")
         .env("RUST_BACKTRACE", "0")
         .stdin(Stdio::null())
         .stdout(Stdio::null())

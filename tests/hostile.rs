@@ -219,6 +219,28 @@ fn vdb_active_box_counts_against_the_limit() {
     assert!(leftovers.is_empty(), "temporary files left behind: {leftovers:?}");
 }
 
+/// A volume the readers accept may still be too large to blur: blur-pyramid holds 48 bytes per
+/// voxel of working values, which are checked against the limit before they are allocated (found by
+/// the fuzz campaign: a flipped byte in a `.vdb` leaf's origin made a 705 M-voxel volume, and the
+/// 34 GB request aborted the tool).
+#[test]
+fn a_volume_too_large_to_blur_is_refused_before_allocating() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("span200.vdb");
+    two_voxels(&path, 200); // 201³ = 8.1 M voxels: 8.1 MB of labels, 390 MB to blur
+    let out = dir.path().join("p.npy");
+    let env = [("PRINTVOL_MAX_ALLOCATION_BYTES", "64M")];
+    tool_fails(
+        PYRAMID,
+        &["--volume", path.to_str().unwrap(), "-o", out.to_str().unwrap()],
+        &env,
+        &path,
+        "working values",
+    );
+    let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().flatten().map(|e| e.file_name()).collect();
+    assert_eq!(left, vec![std::ffi::OsString::from("span200.vdb")], "nothing but the input is left");
+}
+
 #[test]
 fn mutated_vdb_files_fail_without_a_panic() {
     let dir = tempfile::tempdir().unwrap();

@@ -81,6 +81,11 @@ fn main() -> std::process::ExitCode {
         let summary = build_pyramid(&volume, &materials, &settings, |level, channel, values| {
             bar.inc(1);
             writer.write_block(block_offset(&volume, channel, level), values)
+        })
+        .map_err(|e| match e {
+            // The volume's own faults (too large to blur) name it.
+            Error::Invalid(message) => Error::format(&args.volume, message),
+            e => e,
         })?;
         bar.finish_and_clear();
         let seconds = log.elapsed_s();

@@ -171,6 +171,12 @@ pub fn build_pyramid(
     }
     let basis = Basis::for_volume(volume, materials, settings.kernel == Kernel::Box);
     let n = volume.len();
+    // The largest working buffer (the per-field blurs are a sixth of it each): a volume that a
+    // reader accepts may still be too large to blur.
+    crate::limits::check_bytes(
+        &format!("the pyramid's working values for {n} voxels"),
+        n as u128 * std::mem::size_of::<[f64; OUTPUTS]>() as u128,
+    )?;
     let mut outputs = vec![[0.0f64; OUTPUTS]; n];
     let box_sums = match settings.kernel {
         Kernel::Box => Some(LabelBoxSums::new(volume, &basis.labels)?),
