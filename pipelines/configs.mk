@@ -13,13 +13,13 @@ RPNN_MODEL_REPNET ?= data/models/m34-repnet
 # about 5x faster; held-out error unchanged, README). Recorded in settings.txt unless f32.
 RPNN_PRECISION ?= f32
 RPNN_PRECISION_SETTING := $(if $(filter-out f32,$(RPNN_PRECISION)), precision=$(RPNN_PRECISION))
-# Config C's representation (issue 14): `mlp`, the thesis's networks, one per channel (Table 5.8 for
-# the complex sphere, Table 5.6 for the slabs), or `grid`, a prefiltered multiresolution feature grid
-# with a small decoder, one model for the three colour channels (data/configs/repnet/grid.json). The
-# default is the one with the lower C vs D error on the test volumes: mlp (docs/repnet.md, section
-# 6; the grid is 4× faster and better at levels 0–2, worse at the coarse levels, and the appearance
-# network magnifies that).
-REPRESENTATION ?= mlp
+# Config C's representation (issue 14): `grid`, a prefiltered multiresolution feature grid with a
+# small decoder, one model for the three colour channels (data/configs/repnet/grid.json), or `mlp`,
+# the thesis's networks, one per channel (Table 5.8 for the complex sphere, Table 5.6 for the
+# slabs). The default is the one with the lower C vs D error on the test volumes: grid, within
+# 0.99–1.07× of B's error on all five (the MLP 1.01–1.15× on the slabs) and 2–3× faster
+# (docs/repnet.md, section 7).
+REPRESENTATION ?= grid
 REPNET_CONFIG_grid := data/configs/repnet/grid.json
 REPNET_CONFIG_mlp  := data/configs/repnet/$(if $(filter sphere5mm9,$(VOLUME)),table-5.8,table-5.6).json
 REPNET_CONFIG ?= $(REPNET_CONFIG_$(REPRESENTATION))
@@ -29,7 +29,8 @@ REPNET_CONFIG ?= $(REPNET_CONFIG_$(REPRESENTATION))
 # 100 (sphere) on a GPU; an epoch of ours is 7–25 M samples, hours on 2 cores. The mlp counts take
 # about as long as the former budgets in seconds on this 2-core machine (docs/repnet.md): slabs
 # 19,100 samples/s (Table 5.6 network, --surface region, edge) × 120 s ≈ 2.3 M, the sphere 6,700
-# samples/s (Table 5.8) × 300 s ≈ 2.0 M; draft about 5 s. The grid's: docs/repnet.md, section 5.
+# samples/s (Table 5.8) × 300 s ≈ 2.0 M; draft about 5 s. The grid's, 20 M (docs/repnet.md, section
+# 7): at 10 M a slab's Config C takes half the time, but C vs D rises to 1.08–1.29× B's.
 REPNET_SAMPLES_mlp_full   := $(if $(filter sphere5mm9,$(VOLUME)),2000000,2300000)
 REPNET_SAMPLES_mlp_draft  := $(if $(filter sphere5mm9,$(VOLUME)),32768,100000)
 REPNET_SAMPLES_grid_full  := 20000000
@@ -74,7 +75,7 @@ SLURM_FLAGS = $(if $(SLURM_PARTITION),--partition $(SLURM_PARTITION)) $(if $(SLU
 SLURM_MAKE_VARS = VOLUME=$(VOLUME) QUALITY=$(QUALITY) SPP=$(SPP) SHARDS=$(SHARDS) RPNN_MODEL=$(RPNN_MODEL) RPNN_MODEL_GAUSS=$(RPNN_MODEL_GAUSS) RPNN_PRECISION=$(RPNN_PRECISION) BIN=$(BIN)
 
 ## config-a|b|c VOLUME=v [QUALITY=draft] [RPNN_MODEL=DIR] -- box / Gaussian / representation-network stencils -> RPNN
-## config-c VOLUME=v REPRESENTATION=mlp|grid -- C's representation: the thesis's MLP (default) or the feature grid
+## config-c VOLUME=v REPRESENTATION=grid|mlp -- C's representation: the feature grid (default) or the thesis's MLP
 ## a config reruns when its inputs or its settings change (out/v/config-x/settings.txt)
 config-a: $(OUT)/config-a/appearance.vdb $(OUT)/config-a/appearance.png
 config-b: $(OUT)/config-b/appearance.vdb $(OUT)/config-b/appearance.png
