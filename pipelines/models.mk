@@ -4,17 +4,20 @@
 # - `make rpnn-model`: training data from make-training-set (never the five test volumes), box
 #   stencils (Config A's), m34 trained with MSE and Adam from the reference initialisation;
 # - `make rpnn-model-gauss`: m34 fine-tuned on the same voxels' Gaussian stencils (Config B's);
-# - `make rpnn-model-repnet`: m34 fine-tuned on representation-network stencils (Config C's): one
-#   network per channel and training volume (`training-repnets`, Table 5.6, REPNET_TRAINING_SAMPLES
-#   samples each: reproducible; 300,000 take about 15 s at 19–20 k samples/s on 2 cores), queried
-#   at the same voxels;
+# - `make rpnn-model-repnet`: m34 fine-tuned on representation-network stencils (Config C's): a
+#   representation of the kind Config C uses (REPRESENTATION, configs.mk) per training volume
+#   (`training-repnets`): the grid with Config C's settings (one model for the three channels,
+#   REPNET_TRAINING_SAMPLES_grid samples), or the MLP's Table 5.6 networks, one per channel
+#   (REPNET_TRAINING_SAMPLES_mlp samples each, about 15 s at 19–20 k samples/s on 2 cores); budgets
+#   in samples, so reproducible; queried at the same voxels;
 # - `make rpnn-heldout`: every model's error on a second training set (another seed: volumes no
 #   model saw), against its Monte Carlo ground truth (eval-rpnn).
 
 RPNN_TRAINING := out/training
 RPNN_HELDOUT := out/heldout
-TRAINING_REPNETS := out/training-repnets
-REPNET_TRAINING_SAMPLES ?= 300000
+TRAINING_REPNETS := out/training-repnets-$(REPRESENTATION)
+REPNET_TRAINING_SAMPLES_grid ?= $(REPNET_SAMPLES_grid_full)
+REPNET_TRAINING_SAMPLES_mlp ?= 300000
 FINETUNE_EPOCHS ?= 3
 # A tenth of the training rate: Adam starts with empty moments, and at 1e-3 its first steps move
 # every weight by about the rate, which undid m34 (training RMSE 0.05 -> 0.15 in the first epoch).
@@ -76,25 +79,28 @@ rpnn-curves: | build
 rpnn-model-gauss: rpnn-training-set | build
 	$(BIN)/train-rpnn $(RPNN_FINETUNE_DATA) --loss $(RPNN_LOSS) --source gauss --init $(RPNN_MODEL) --epochs $(FINETUNE_EPOCHS) --learning-rate $(FINETUNE_LR) --seed 1 --quiet -o $(RPNN_MODEL_GAUSS)
 
-# One representation network per channel and volume of a small subset of the training set (its
-# first RPNN_REPNET_VOLUMES volumes, made again as a set of their own: 45 s of networks per volume),
-# trained on the voxels its stencils reach (the volume's sampled surface voxels), as config-c
-# trains them for a test volume.
+# A representation per volume of a small subset of the training set (its first RPNN_REPNET_VOLUMES
+# volumes, made again as a set of their own), trained on the voxels its stencils reach (the
+# volume's sampled surface voxels), as config-c trains one for a test volume: the grid (about 80 s
+# a volume) or the MLP's three networks (45 s).
 RPNN_REPNET_VOLUMES ?= 16
 RPNN_REPNET_SET := $(RPNN_TRAINING)/repnet-subset
 $(RPNN_REPNET_SET)/manifest.json: | build
 	$(BIN)/make-training-set --count $(RPNN_REPNET_VOLUMES) --samples-per-volume $(RPNN_SAMPLES_PER_VOLUME) --spp $(RPNN_SPP) --seed 1 --quiet -o $(@D)
 
-## training-repnets -- one representation network per channel and training volume: out/training-repnets/
+# train-training-repnet(pyramid, surface, model folder): one volume's representation.
+train-training-repnet = $(if $(filter grid,$(REPRESENTATION)),\
+  $(BIN)/train-repnet volume --pyramid $(1) --channel all --config $(REPNET_CONFIG_grid) --surface $(2) $(REPNET_SAMPLING_grid) --samples $(REPNET_TRAINING_SAMPLES_grid) --eval-every 60 --eval-cells 8192 --quiet -o $(3) 2>/dev/null,\
+  for c in 0 1 2; do $(BIN)/train-repnet volume --pyramid $(1) --channel $$c --config data/configs/repnet/table-5.6.json --surface $(2) --samples $(REPNET_TRAINING_SAMPLES_mlp) --eval-every 60 --eval-cells 8192 --quiet -o $(3)/$$c 2>/dev/null || exit 1; done)
+
+## training-repnets -- a representation (REPRESENTATION) per training volume: out/training-repnets-<kind>/
 training-repnets: $(RPNN_REPNET_SET)/manifest.json | build
 	@mkdir -p $(TRAINING_REPNETS)
 	for v in $(RPNN_REPNET_SET)/volumes/*.npy; do \
 	  id=$$(basename $$v .npy); \
-	  test -f $(TRAINING_REPNETS)/$$id/2/weights.safetensors && continue; \
+	  test -f $(TRAINING_REPNETS)/$$id/weights.safetensors -o -f $(TRAINING_REPNETS)/$$id/2/weights.safetensors && continue; \
 	  $(BIN)/blur-pyramid --volume $$v --quiet -o $(TRAINING_REPNETS)/$$id-pyramid.npy || exit 1; \
-	  for c in 0 1 2; do \
-	    $(BIN)/train-repnet volume --pyramid $(TRAINING_REPNETS)/$$id-pyramid.npy --channel $$c --config data/configs/repnet/table-5.6.json --surface $(RPNN_REPNET_SET)/$${id}_positions.npy --samples $(REPNET_TRAINING_SAMPLES) --eval-every 60 --eval-cells 8192 --quiet -o $(TRAINING_REPNETS)/$$id/$$c 2>/dev/null || exit 1; \
-	  done; \
+	  $(call train-training-repnet,$(TRAINING_REPNETS)/$$id-pyramid.npy,$(RPNN_REPNET_SET)/$${id}_positions.npy,$(TRAINING_REPNETS)/$$id) || exit 1; \
 	  rm -f $(TRAINING_REPNETS)/$$id-pyramid.npy $(TRAINING_REPNETS)/$$id-pyramid.json; \
 	done
 
