@@ -194,24 +194,31 @@ fn blurred_levels_and_reproducible_seeds() {
     assert!(tv(1) < tv(0), "level 1 is not smoother than level 0");
 }
 
-/// A (3, 3, 4, 5, 6, 2) pyramid: level 0 a pattern, coarser levels smoother; σa of green all 0.
-fn tiny_pyramid(dir: &Path) -> (PathBuf, Vec<f32>) {
-    let (levels, nz, ny, nx) = (3, 4, 5, 6);
-    let mut data = Vec::new();
+/// A (3, levels, z, y, x, 2) pyramid in C order whose (σs, σa) at (channel, level, z, y, x) is `at`.
+fn pyramid_values(levels: usize, [nz, ny, nx]: [usize; 3], at: impl Fn([usize; 5]) -> [f32; 2]) -> Vec<f32> {
+    let mut data = Vec::with_capacity(3 * levels * nz * ny * nx * 2);
     for c in 0..3 {
         for l in 0..levels {
             for z in 0..nz {
                 for y in 0..ny {
                     for x in 0..nx {
-                        let v = if (x / 3 + y / 2 + z) % 2 == 0 { 9.0 } else { 2.0 };
-                        let v = (v + l as f32 * 5.5) / (1.0 + l as f32);
-                        data.push(v * (c + 1) as f32);
-                        data.push(if c == 1 { 0.0 } else { 0.5 * v + x as f32 * 0.1 });
+                        data.extend(at([c, l, z, y, x]));
                     }
                 }
             }
         }
     }
+    data
+}
+
+/// A (3, 3, 4, 5, 6, 2) pyramid: level 0 a pattern, coarser levels smoother; σa of green all 0.
+fn tiny_pyramid(dir: &Path) -> (PathBuf, Vec<f32>) {
+    let (levels, nz, ny, nx) = (3, 4, 5, 6);
+    let data = pyramid_values(levels, [nz, ny, nx], |[c, l, z, y, x]| {
+        let v = if (x / 3 + y / 2 + z) % 2 == 0 { 9.0 } else { 2.0 };
+        let v = (v + l as f32 * 5.5) / (1.0 + l as f32);
+        [v * (c + 1) as f32, if c == 1 { 0.0 } else { 0.5 * v + x as f32 * 0.1 }]
+    });
     let path = dir.join("pyr.npy");
     write_array(&path, &[3, levels, nz, ny, nx, 2], &data).unwrap();
     (path, data)
@@ -449,21 +456,10 @@ fn bad_input_fails_cleanly() {
 /// A (3, 5, 8, 10, 12, 2) pyramid (levels SD 0, 1, 2, 4, 8 by default): smooth in every level.
 fn small_pyramid(dir: &Path) -> (PathBuf, Vec<f32>, [usize; 4]) {
     let dims = [5usize, 8, 10, 12];
-    let mut data = Vec::new();
-    for c in 0..3 {
-        for l in 0..dims[0] {
-            for z in 0..dims[1] {
-                for y in 0..dims[2] {
-                    for x in 0..dims[3] {
-                        let v =
-                            4.0 + (x as f32 * 0.5).sin() * (y as f32 * 0.3).cos() / (1.0 + l as f32) + z as f32 * 0.1;
-                        data.push(v * (c + 1) as f32);
-                        data.push(0.5 * v);
-                    }
-                }
-            }
-        }
-    }
+    let data = pyramid_values(dims[0], [dims[1], dims[2], dims[3]], |[c, l, z, y, x]| {
+        let v = 4.0 + (x as f32 * 0.5).sin() * (y as f32 * 0.3).cos() / (1.0 + l as f32) + z as f32 * 0.1;
+        [v * (c + 1) as f32, 0.5 * v]
+    });
     let path = dir.join("small.npy");
     write_array(&path, &[3, dims[0], dims[1], dims[2], dims[3], 2], &data).unwrap();
     (path, data, dims)
@@ -779,19 +775,10 @@ fn zero_faces_are_known_and_not_trained() {
     let tmp = tempfile::tempdir().unwrap();
     let config = tiny_config(tmp.path(), 3, 2, false);
     let (levels, nz, ny, nx) = (2, 5, 6, 7);
-    let mut data = Vec::new();
-    for _c in 0..3 {
-        for _l in 0..levels {
-            for z in 0..nz {
-                for y in 0..ny {
-                    for x in 0..nx {
-                        let face = z == 0 || z == nz - 1 || y == 0 || y == ny - 1 || x == 0 || x == nx - 1;
-                        data.extend(if face { [0.0f32, 0.0] } else { [4.0, 1.0] });
-                    }
-                }
-            }
-        }
-    }
+    let mut data = pyramid_values(levels, [nz, ny, nx], |[_, _, z, y, x]| {
+        let face = z == 0 || z == nz - 1 || y == 0 || y == ny - 1 || x == 0 || x == nx - 1;
+        if face { [0.0, 0.0] } else { [4.0, 1.0] }
+    });
     let pyr = tmp.path().join("faces.npy");
     write_array(&pyr, &[3, levels, nz, ny, nx, 2], &data).unwrap();
     let out = tmp.path().join("m");
