@@ -9,7 +9,7 @@ use clap::Parser;
 use printvol::log::{Log, run_tool};
 use printvol::repnet::config::RepresentationConfig;
 use printvol::repnet::data::{Channel, image_data, pyramid_data};
-use printvol::repnet::{Config, Domain, GridData, Model, SamplePlan, TrainOptions, drop_faces, stencil_region, train};
+use printvol::repnet::{Config, Domain, GridData, Model, SamplePlan, TrainOptions, train};
 use printvol::surface::Positions;
 use printvol::{Error, Result};
 use printvol_bins::SeedArg;
@@ -103,11 +103,7 @@ fn region_of(path: &Path, data: &GridData) -> Result<Vec<Vec<u32>>> {
     if centres.is_empty() {
         return Err(Error::format(path, "no surface voxels inside the volume"));
     }
-    let mut region = stencil_region(shape, &centres, data.levels());
-    if data.zero_faces {
-        drop_faces(shape, &mut region);
-    }
-    Ok(region)
+    data.stencil_region(&centres)
 }
 
 struct Case {

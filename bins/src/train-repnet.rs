@@ -8,9 +8,7 @@ use printvol::repnet::config::RepresentationConfig;
 use printvol::repnet::data::{Channel, image_data, pyramid_data};
 use printvol::repnet::model::Representation;
 use printvol::repnet::train::{LevelMetrics, TrainingDone, level_metrics, subsample};
-use printvol::repnet::{
-    Domain, GridData, Model, SamplePlan, TrainOptions, drop_faces, interior_region, stencil_region, train,
-};
+use printvol::repnet::{Domain, GridData, Model, SamplePlan, TrainOptions, train};
 use printvol::surface::Positions;
 use printvol::{Error, Result};
 use printvol_bins::{QuietArg, SeedArg};
@@ -273,31 +271,16 @@ fn run_training(
     Ok((model, folder))
 }
 
-/// The per-level stencil region of the surface voxels in `path` ((N, 3) int32 (z, y, x)).
-fn read_region(path: &Path, data: &GridData) -> Result<Vec<Vec<u32>>> {
-    if data.shape.len() != 3 {
+/// The surface voxels in `path` ((N, 3) int32 (z, y, x)), inside the volume of `data`.
+fn read_surface(path: &Path, data: &GridData) -> Result<Vec<[usize; 3]>> {
+    let &[nz, ny, nx] = data.shape.as_slice() else {
         return Err(Error::invalid("--surface needs a volume"));
-    }
-    let shape = [data.shape[0], data.shape[1], data.shape[2]];
-    let centres = Positions::read(path, Some(shape))?.indices();
+    };
+    let centres = Positions::read(path, Some([nz, ny, nx]))?.indices();
     if centres.is_empty() {
         return Err(Error::format(path, "no surface voxels"));
     }
-    let mut region = stencil_region(shape, &centres, data.levels());
-    if data.zero_faces {
-        drop_faces(shape, &mut region);
-    }
-    Ok(region)
-}
-
-/// The cells a volume is trained on: the stencil region of `surface` if given, and never the
-/// faces of a pyramid that holds them at 0 (`None`: every cell).
-fn training_region(surface: Option<&Path>, data: &GridData) -> Result<Option<Vec<Vec<u32>>>> {
-    Ok(match surface {
-        Some(path) => Some(read_region(path, data)?),
-        None if data.zero_faces => Some(interior_region([data.shape[0], data.shape[1], data.shape[2]], data.levels())),
-        None => None,
-    })
+    Ok(centres)
 }
 
 /// Prints dense layers: (inputs, whether the encoded input (E values) is appended, outputs).
@@ -379,7 +362,8 @@ fn main() -> ExitCode {
         Command::Volume { pyramid, channel, surface, train } => {
             let config = read_config(&train)?;
             let data = pyramid_data(&pyramid, channel)?;
-            let region = training_region(surface.as_deref(), &data)?;
+            let centres = surface.as_deref().map(|path| read_surface(path, &data)).transpose()?;
+            let region = data.training_region(centres.as_deref())?;
             run_training("volume", &pyramid, data, channel.output_names(), &train, config, region)?.1.commit()
         }
         Command::Eval { model, pyramid, channel, surface, max_cells, seed: SeedArg { seed } } => {
@@ -404,7 +388,7 @@ fn main() -> ExitCode {
                 .collect();
             let region = match &surface {
                 Some(path) => {
-                    let r = read_region(path, &data)?;
+                    let r = data.stencil_region(&read_surface(path, &data)?)?;
                     let sizes: Vec<usize> = r.iter().map(Vec::len).collect();
                     let metrics: Vec<LevelMetrics> = r
                         .iter()

@@ -156,17 +156,7 @@ pub fn pyramid_data(path: &Path, channel: Channel) -> Result<GridData> {
 /// Whether every (channel, level) block of a (3, levels, z, y, x, 2) pyramid holds exactly 0 on
 /// the volume's six faces: read from the data, so it holds whatever wrote the file.
 fn faces_are_zero(pyramid: &[f32], shape: [usize; 3]) -> bool {
-    let [nz, ny, nx] = shape;
-    let on_face =
-        |z: usize, y: usize, x: usize| z == 0 || z + 1 == nz || y == 0 || y + 1 == ny || x == 0 || x + 1 == nx;
-    pyramid.chunks_exact(2 * nz * ny * nx).all(|block| {
-        (0..nz).all(|z| {
-            (0..ny).all(|y| {
-                (0..nx).filter(|&x| on_face(z, y, x)).all(|x| {
-                    let i = 2 * ((z * ny + y) * nx + x);
-                    block[i] == 0.0 && block[i + 1] == 0.0
-                })
-            })
-        })
-    })
+    let cells = shape.iter().product::<usize>();
+    let faces: Vec<usize> = (0..cells).filter(|&c| !super::sampling::is_interior(shape, c)).collect();
+    pyramid.chunks_exact(2 * cells).all(|block| faces.iter().all(|&c| block[2 * c] == 0.0 && block[2 * c + 1] == 0.0))
 }

@@ -94,12 +94,16 @@ pub fn drop_faces(shape: [usize; 3], region: &mut [Vec<u32>]) {
 
 /// For each of `levels` levels, every cell of `shape` off its six faces, in C order.
 pub fn interior_region(shape: [usize; 3], levels: usize) -> Vec<Vec<u32>> {
-    let cells = shape.iter().product::<usize>();
-    let interior: Vec<u32> = (0..cells).filter(|&c| is_interior(shape, c)).map(|c| c as u32).collect();
-    vec![interior; levels]
+    vec![interior_cells(shape).map(|c| c as u32).collect(); levels]
 }
 
-fn is_interior(shape: [usize; 3], flat: usize) -> bool {
+/// The flat C-order indices of the cells of `shape` (z, y, x) off its six faces, ascending.
+pub fn interior_cells(shape: [usize; 3]) -> impl Iterator<Item = usize> {
+    (0..shape.iter().product::<usize>()).filter(move |&c| is_interior(shape, c))
+}
+
+/// Whether flat cell `flat` of `shape` (z, y, x) lies off the six faces.
+pub fn is_interior(shape: [usize; 3], flat: usize) -> bool {
     let [_, ny, nx] = shape;
     let at = [flat / (ny * nx), flat / nx % ny, flat % nx];
     (0..3).all(|a| at[a] > 0 && at[a] + 1 < shape[a])

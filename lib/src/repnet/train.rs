@@ -61,13 +61,38 @@ impl GridData {
     /// The cells the representation stands for, in C order: all of them, or those off the faces
     /// of a volume with zero faces.
     pub fn represented_cells(&self) -> Vec<usize> {
-        match (self.zero_faces, self.shape.as_slice()) {
-            (true, &[nz, ny, nx]) => super::sampling::interior_region([nz, ny, nx], 1)
-                .swap_remove(0)
-                .into_iter()
-                .map(|c| c as usize)
-                .collect(),
+        match (self.zero_faces, self.volume_shape()) {
+            (true, Some(shape)) => super::sampling::interior_cells(shape).collect(),
             _ => (0..self.cells()).collect(),
+        }
+    }
+
+    /// Per level, the cells of a volume that the stencils of `centres` reach
+    /// ([`super::stencil_region`]), less the faces of a volume with zero faces.
+    pub fn stencil_region(&self, centres: &[[usize; 3]]) -> Result<Vec<Vec<u32>>> {
+        let shape = self.volume_shape().ok_or_else(|| Error::invalid("a stencil region needs a volume"))?;
+        let mut region = super::stencil_region(shape, centres, self.levels());
+        if self.zero_faces {
+            super::drop_faces(shape, &mut region);
+        }
+        Ok(region)
+    }
+
+    /// Per level, the cells trained on: the stencil region of `centres` if given, else the
+    /// interior of a volume with zero faces; `None`: every cell.
+    pub fn training_region(&self, centres: Option<&[[usize; 3]]>) -> Result<Option<Vec<Vec<u32>>>> {
+        Ok(match (centres, self.volume_shape()) {
+            (Some(centres), _) => Some(self.stencil_region(centres)?),
+            (None, Some(shape)) if self.zero_faces => Some(super::interior_region(shape, self.levels())),
+            (None, _) => None,
+        })
+    }
+
+    /// (z, y, x) of volume data; `None` for an image.
+    fn volume_shape(&self) -> Option<[usize; 3]> {
+        match self.shape.as_slice() {
+            &[nz, ny, nx] => Some([nz, ny, nx]),
+            _ => None,
         }
     }
 
