@@ -161,8 +161,11 @@ endif
 endef
 $(foreach x,$(SHARDED_CONFIGS),$(eval $(call config-rules,$(x))))
 
+# $(call train-repnet-run,PYRAMID,SURFACE,CHANNEL,CONFIG,SAMPLING AND BUDGET FLAGS,MODEL DIR): one
+# train-repnet run on a volume's stencil region, as Config C and the training volumes' (models.mk) train.
+train-repnet-run = $(BIN)/train-repnet volume --pyramid $(1) --channel $(3) --config $(4) --surface $(2) $(5) --eval-every 60 --eval-cells 8192 --quiet -o $(6)
 # $(call train-representation,STAGE NAME,CHANNEL,MODEL DIR): one train-repnet run of Config C.
-train-representation = $(STAGE) $(1) -- $(BIN)/train-repnet volume --pyramid $(OUT)/pyramid-gauss.npy --channel $(2) --config $(REPNET_CONFIG) --surface $(OUT)/positions.npy $(REPNET_SAMPLING_$(REPRESENTATION)) --samples $(REPNET_SAMPLES)$(if $(REPNET_TIME_BUDGET), --time-budget $(REPNET_TIME_BUDGET)) --eval-every 60 --eval-cells 8192 --quiet -o $(3)
+train-representation = $(STAGE) $(1) -- $(call train-repnet-run,$(OUT)/pyramid-gauss.npy,$(OUT)/positions.npy,$(2),$(REPNET_CONFIG),$(REPNET_SAMPLING_$(REPRESENTATION)) --samples $(REPNET_SAMPLES)$(if $(REPNET_TIME_BUDGET), --time-budget $(REPNET_TIME_BUDGET)),$(3))
 
 # Config C also measures thesis Table 5.9 (eval-* stages, not counted in its time): the representation
 # networks' stencils against the Gaussian pyramid's at every cell, representation.json (metrics).

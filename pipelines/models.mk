@@ -90,8 +90,8 @@ $(RPNN_REPNET_SET)/manifest.json: | build
 
 # train-training-repnet(pyramid, surface, model folder): one volume's representation.
 train-training-repnet = $(if $(filter grid,$(REPRESENTATION)),\
-  $(BIN)/train-repnet volume --pyramid $(1) --channel all --config $(REPNET_CONFIG_grid) --surface $(2) $(REPNET_SAMPLING_grid) --samples $(REPNET_TRAINING_SAMPLES_grid) --eval-every 60 --eval-cells 8192 --quiet -o $(3) 2>/dev/null,\
-  for c in 0 1 2; do $(BIN)/train-repnet volume --pyramid $(1) --channel $$c --config data/configs/repnet/table-5.6.json --surface $(2) --samples $(REPNET_TRAINING_SAMPLES_mlp) --eval-every 60 --eval-cells 8192 --quiet -o $(3)/$$c 2>/dev/null || exit 1; done)
+  $(call train-repnet-run,$(1),$(2),all,$(REPNET_CONFIG_grid),$(REPNET_SAMPLING_grid) --samples $(REPNET_TRAINING_SAMPLES_grid),$(3)) 2>/dev/null,\
+  for c in 0 1 2; do $(call train-repnet-run,$(1),$(2),$$c,data/configs/repnet/table-5.6.json,--samples $(REPNET_TRAINING_SAMPLES_mlp),$(3)/$$c) 2>/dev/null || exit 1; done)
 
 ## training-repnets -- a representation (REPRESENTATION) per training volume: out/training-repnets-<kind>/
 training-repnets: $(RPNN_REPNET_SET)/manifest.json | build
