@@ -7,7 +7,7 @@
 //! `generator` field, so a sidecar says exactly how to make its volume again.
 //! [`training`] draws the appearance network's random training volumes (never one of the five).
 
-mod halftone;
+pub mod halftone;
 mod slabs;
 mod sphere;
 pub mod training;

@@ -60,14 +60,41 @@ pub fn linear_rgb_to_xyz(rgb: [f64; 3]) -> [f64; 3] {
     std::array::from_fn(|r| m[r][0] * rgb[0] + m[r][1] * rgb[1] + m[r][2] * rgb[2])
 }
 
+/// CIELAB's δ = 6/29: below δ³ its cube root becomes a line.
+const LAB_DELTA: f64 = 6.0 / 29.0;
+
+/// CIELAB's f(t) and its derivative.
+fn lab_f(t: f64) -> (f64, f64) {
+    if t > LAB_DELTA.powi(3) {
+        let r = t.cbrt();
+        (r, 1.0 / (3.0 * r * r))
+    } else {
+        let slope = 1.0 / (3.0 * LAB_DELTA * LAB_DELTA);
+        (t * slope + 4.0 / 29.0, slope)
+    }
+}
+
 /// CIE XYZ → CIELAB relative to `white`.
 pub fn xyz_to_lab(xyz: [f64; 3], white: [f64; 3]) -> [f64; 3] {
-    const DELTA: f64 = 6.0 / 29.0;
-    let f = |t: f64| {
-        if t > DELTA.powi(3) { t.cbrt() } else { t / (3.0 * DELTA * DELTA) + 4.0 / 29.0 }
-    };
-    let [fx, fy, fz] = std::array::from_fn(|i| f(xyz[i] / white[i]));
+    let [fx, fy, fz] = std::array::from_fn(|i| lab_f(xyz[i] / white[i]).0);
     [116.0 * fy - 16.0, 500.0 * (fx - fy), 200.0 * (fy - fz)]
+}
+
+/// Linear sRGB → CIELAB (D65) as [`linear_rgb_to_lab`], with its Jacobian `j[lab][rgb]` =
+/// ∂Lab/∂rgb, for losses measured in CIELAB.
+pub fn linear_rgb_to_lab_jacobian(rgb: [f64; 3]) -> ([f64; 3], [[f64; 3]; 3]) {
+    let m = &*RGB_TO_XYZ;
+    let xyz = linear_rgb_to_xyz(rgb);
+    let f: [(f64, f64); 3] = std::array::from_fn(|i| lab_f(xyz[i] / D65_WHITE[i]));
+    let lab = [116.0 * f[1].0 - 16.0, 500.0 * (f[0].0 - f[1].0), 200.0 * (f[1].0 - f[2].0)];
+    // ∂f_i/∂rgb_c = f'(X_i/W_i) · M[i][c] / W_i.
+    let df: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|c| f[i].1 * m[i][c] / D65_WHITE[i]));
+    let j = [
+        df[1].map(|d| 116.0 * d),
+        std::array::from_fn(|c| 500.0 * (df[0][c] - df[1][c])),
+        std::array::from_fn(|c| 200.0 * (df[1][c] - df[2][c])),
+    ];
+    (lab, j)
 }
 
 /// Linear sRGB → CIELAB (D65). Values outside [0, 1] are converted as they are, not clamped:
@@ -154,6 +181,30 @@ mod tests {
         assert_eq!(linear_to_srgb(-0.5), 0.0);
         assert!((linear_to_srgb(7.0) - 1.0).abs() < 1e-15);
         assert_eq!(linear_to_srgb8(0.5), 188);
+    }
+
+    #[test]
+    fn lab_jacobian_matches_finite_differences() {
+        // Both branches of f: bright colours and one channel near black (X/W below δ³).
+        for rgb in [[0.5, 0.2, 0.7], [0.9, 0.85, 0.8], [0.002, 0.001, 0.3], [0.04, 0.6, 0.0005]] {
+            let (lab, j) = linear_rgb_to_lab_jacobian(rgb);
+            assert_eq!(lab, linear_rgb_to_lab(rgb));
+            for c in 0..3 {
+                let h = 1e-7;
+                let (mut plus, mut minus) = (rgb, rgb);
+                plus[c] += h;
+                minus[c] -= h;
+                let (lp, lm) = (linear_rgb_to_lab(plus), linear_rgb_to_lab(minus));
+                for l in 0..3 {
+                    let numeric = (lp[l] - lm[l]) / (2.0 * h);
+                    assert!(
+                        (j[l][c] - numeric).abs() <= 1e-5 * numeric.abs().max(1.0),
+                        "{rgb:?} ∂{l}/∂{c}: {} vs {numeric}",
+                        j[l][c]
+                    );
+                }
+            }
+        }
     }
 
     #[test]

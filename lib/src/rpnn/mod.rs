@@ -253,10 +253,33 @@ impl M34 {
     /// Accumulates into `grads` the gradient of Σ_b dy[b]·y[b] with respect to every weight, for
     /// the batch that [`Self::forward`] last evaluated with `ws`.
     pub fn backward(&self, ws: &mut Workspace, batch: usize, dy: &[f32], grads: &mut M34) {
+        self.backward_pass(ws, batch, dy, Some(grads), None);
+    }
+
+    /// Writes into `dx` (batch × [`INPUTS`], overwritten) the gradient of Σ_b dy[b]·y[b] with
+    /// respect to the stencils that [`Self::forward`] last evaluated with `ws`; the weights'
+    /// gradients are not computed. The centre planes z = 4 and y = 1 of a level feed two octants
+    /// each, and their gradients are summed.
+    pub fn input_gradient(&self, ws: &mut Workspace, batch: usize, dy: &[f32], dx: &mut [f32]) {
+        assert!(dx.len() >= batch * INPUTS, "rpnn input gradient: dx too short");
+        dx[..batch * INPUTS].fill(0.0);
+        self.backward_pass(ws, batch, dy, None, Some(dx));
+    }
+
+    /// The backward pass of [`Self::backward`] and [`Self::input_gradient`]: the weights'
+    /// gradients accumulated into `weights`, the inputs' accumulated into `inputs`, each if given.
+    fn backward_pass(
+        &self,
+        ws: &mut Workspace,
+        batch: usize,
+        dy: &[f32],
+        mut weights: Option<&mut M34>,
+        mut inputs: Option<&mut [f32]>,
+    ) {
         assert!(batch <= ws.capacity && dy.len() >= batch, "rpnn backward: buffers too short");
         let rows = batch * OCTANTS;
         let cap = ws.capacity * STATE;
-        let Workspace { x, h1, u, a, h, r1, r2, o, dz, dh, da, du, dh1, .. } = ws;
+        let Workspace { gather, x, h1, u, a, h, r1, r2, o, dz, dh, da, du, dh1, .. } = ws;
         let (dh, da, du, dh1) =
             (&mut dh[..batch * STATE], &mut da[..batch * STATE], &mut du[..batch * STATE], &mut dh1[..rows * OCTANT]);
         // Decoder: the sum of the 8 octant outputs, each ReLU'd (da and du serve as its scratch).
@@ -266,16 +289,23 @@ impl M34 {
         }
         let (r1, r2) = (&r1[..rows * OCTANT], &r2[..rows * OCTANT]);
         let (dr2, dr1) = (&mut *da, &mut *du);
-        let g = &mut *grads;
-        self.d3.backward_weights(r2, dz3, rows, &mut g.d3.weight, g.d3.bias.as_deref_mut());
+        // dW += xᵀ·dy (and db) of one layer, when the weights' gradients are wanted.
+        macro_rules! weight_gradient {
+            ($layer:ident, $x:expr, $dy:expr, $rows:expr) => {
+                if let Some(g) = weights.as_deref_mut() {
+                    self.$layer.backward_weights($x, $dy, $rows, &mut g.$layer.weight, g.$layer.bias.as_deref_mut());
+                }
+            };
+        }
+        weight_gradient!(d3, r2, dz3, rows);
         self.d3.backward_input(dz3, rows, dr2, false);
         relu_backward(r2, dr2);
-        self.d2.backward_weights(r1, dr2, rows, &mut g.d2.weight, g.d2.bias.as_deref_mut());
+        weight_gradient!(d2, r1, dr2, rows);
         self.d2.backward_input(dr2, rows, dr1, false);
         relu_backward(r1, dr1);
         // dh: the gradient with respect to h_8, then h_{l−1} going down the levels.
         let h8 = &h[(LEVELS - 1) * cap..][..rows * OCTANT];
-        self.d1.backward_weights(h8, dr1, rows, &mut g.d1.weight, g.d1.bias.as_deref_mut());
+        weight_gradient!(d1, h8, dr1, rows);
         self.d1.backward_input(dr1, rows, dh, false);
         for level in (0..LEVELS).rev() {
             let hl = &h[level * cap..][..batch * STATE];
@@ -285,27 +315,41 @@ impl M34 {
             let xl = &x[level * cap..][..rows * OCTANT];
             // h_l = ReLU(g), g = a_l·Q + q + h_{l−1}: dh becomes dg.
             relu_backward(hl, dh);
-            self.q.backward_weights(al, dh, batch, &mut g.q.weight, g.q.bias.as_deref_mut());
+            weight_gradient!(q, al, dh, batch);
             self.q.backward_input(dh, batch, da, false);
             // a_l = ReLU(f), f = u_l·A + h_{l−1}·P + p: da becomes df.
             relu_backward(al, da);
-            self.a.backward_weights(ul, da, batch, &mut g.a.weight, None);
+            if let Some(g) = weights.as_deref_mut() {
+                self.a.backward_weights(ul, da, batch, &mut g.a.weight, None);
+            }
             self.a.backward_input(da, batch, du, false);
             if level > 0 {
                 // dh_{l−1} = dg (the residual, already in dh) + df·Pᵀ.
                 let previous = &h[(level - 1) * cap..][..batch * STATE];
-                self.p.backward_weights(previous, da, batch, &mut g.p.weight, g.p.bias.as_deref_mut());
+                weight_gradient!(p, previous, da, batch);
                 self.p.backward_input(da, batch, dh, true);
-            } else {
+            } else if let Some(g) = weights.as_deref_mut() {
                 // h_{−1} = 0: P's kernel sees nothing, its bias p still acts.
                 column_sums(da, batch, g.p.bias.as_deref_mut().unwrap());
             }
             // Encoder: u_l = ReLU(h1·W2 + b2), h1 = ReLU(x·W1 + b1).
             relu_backward(ul, du);
-            self.w2.backward_weights(h1l, du, rows, &mut g.w2.weight, g.w2.bias.as_deref_mut());
+            weight_gradient!(w2, h1l, du, rows);
             self.w2.backward_input(du, rows, dh1, false);
             relu_backward(h1l, dh1);
-            self.w1.backward_weights(xl, dh1, rows, &mut g.w1.weight, g.w1.bias.as_deref_mut());
+            weight_gradient!(w1, xl, dh1, rows);
+            if let Some(dx) = inputs.as_deref_mut() {
+                // The octant inputs' gradient (du is free again), scattered back through the
+                // gather and the level's multiplier.
+                self.w1.backward_input(dh1, rows, du, false);
+                let mult = level_multiplier(level);
+                for (b, src) in du.chunks_exact(STATE).enumerate() {
+                    let slice = &mut dx[b * INPUTS + level * LEVEL_VALUES..][..LEVEL_VALUES];
+                    for (&g, &i) in src.iter().zip(gather.iter()) {
+                        slice[i as usize] += g * mult;
+                    }
+                }
+            }
         }
     }
 
@@ -425,6 +469,46 @@ impl M34 {
             });
         }
         partial.iter().map(|(l, _)| l).sum::<f64>() / n as f64
+    }
+}
+
+impl M34 {
+    /// Evaluates `x` (n × [`INPUTS`], n a multiple of `group`) into `y` and writes into `dx`
+    /// (n × [`INPUTS`]) the gradient of a loss with respect to the stencils, where
+    /// `output_gradient(first, y, dy)` gives the loss of the groups from group `first` on (the
+    /// outputs `y` of whole groups) and writes its derivative in those outputs into `dy`. A group
+    /// is the evaluations one loss term needs together (a voxel's three channels). Chunks of whole
+    /// groups run in parallel, each forward and backward in one workspace; the losses are summed
+    /// in chunk order, so the result does not depend on the thread count.
+    pub fn predict_with_input_gradient(
+        &self,
+        x: &[f32],
+        group: usize,
+        y: &mut [f32],
+        dx: &mut [f32],
+        output_gradient: &(dyn Fn(usize, &[f32], &mut [f32]) -> f64 + Sync),
+    ) -> f64 {
+        let n = y.len();
+        assert!(group > 0 && group <= BATCH && n % group == 0, "rpnn input gradient: {n} outputs in groups of {group}");
+        assert!(x.len() == n * INPUTS && dx.len() == n * INPUTS, "rpnn input gradient: buffer sizes differ");
+        let size = BATCH / group * group;
+        let losses: Vec<f64> = x
+            .par_chunks(size * INPUTS)
+            .zip(y.par_chunks_mut(size))
+            .zip(dx.par_chunks_mut(size * INPUTS))
+            .enumerate()
+            .map(|(c, ((x, y), dx))| {
+                let batch = y.len();
+                with_workspace(|ws| {
+                    self.forward(x, batch, ws, y);
+                    let mut dy = [0f32; BATCH];
+                    let loss = output_gradient(c * size / group, y, &mut dy[..batch]);
+                    self.input_gradient(ws, batch, &dy, dx);
+                    loss
+                })
+            })
+            .collect();
+        losses.iter().sum()
     }
 }
 

@@ -208,6 +208,52 @@ fn backward_matches_finite_differences() {
 }
 
 #[test]
+fn input_gradient_matches_finite_differences() {
+    let model = random_model(8, 0.08);
+    let n = 2;
+    let x = random_stencils(14, n);
+    let c = [0.8f32, -1.3];
+    let mut ws = Workspace::new(n);
+    let mut y = vec![0f32; n];
+    model.forward(&x, n, &mut ws, &mut y);
+    assert!(y.iter().all(|&v| v > 0.0), "all outputs should be active: {y:?}");
+    let mut dx = vec![f32::NAN; n * INPUTS];
+    model.input_gradient(&mut ws, n, &c, &mut dx);
+    // Entries of every level, the centre planes (shared by two octants) among them.
+    let mut rng = Pcg32::new(15, 0);
+    let mut picks: Vec<usize> = (0..40).map(|_| rng.next_u32() as usize % (n * INPUTS)).collect();
+    for level in [0, 4, 8] {
+        let centre = level * LEVEL_VALUES + ((4 * PATCH[1] + 1) * PATCH[2] + 2) * VALUES_PER_CELL;
+        picks.extend([centre, centre + 1, INPUTS + centre]);
+    }
+    let (mut checked, mut kinks) = (0, 0);
+    for i in picks {
+        let numeric = |step: f32| {
+            let (mut plus, mut minus) = (x.clone(), x.clone());
+            plus[i] += step;
+            minus[i] -= step;
+            (loss(&model, &plus, &c) - loss(&model, &minus, &c)) / (plus[i] as f64 - minus[i] as f64)
+        };
+        let (n1, n2) = (numeric(1e-3), numeric(4e-4));
+        if (n1 - n2).abs() > 1e-3 * n1.abs() + 1e-7 {
+            kinks += 1;
+            continue;
+        }
+        let a = dx[i] as f64;
+        assert!((a - n1).abs() <= 1e-3 * n1.abs() + 1e-6, "dx[{i}]: analytic {a} vs numeric {n1}");
+        checked += 1;
+    }
+    assert!(checked >= 45 && kinks <= 4, "checked {checked}, skipped at kinks {kinks}");
+    assert!(dx.iter().all(|v| v.is_finite()) && dx.iter().filter(|&&v| v != 0.0).count() > n * INPUTS / 2);
+    // The weights' pass and the inputs' pass leave the same workspace and agree on the outputs.
+    let mut grads = M34::zeros();
+    model.backward(&mut ws, n, &c, &mut grads);
+    let mut again = vec![0f32; n * INPUTS];
+    model.input_gradient(&mut ws, n, &c, &mut again);
+    assert_eq!(again, dx, "the input gradient depends on what ran before it");
+}
+
+#[test]
 fn mse_gradient_splits_batches_and_matches_one_backward_pass() {
     let model = random_model(11, 0.08);
     let n = BATCH + 20; // two parallel chunks
