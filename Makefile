@@ -41,6 +41,7 @@ include pipelines/foundation.mk
 include pipelines/configs.mk
 include pipelines/models.mk
 include pipelines/report.mk
+include pipelines/optimize.mk
 
 # The main job on the bundled default: Configs A, B and D of VOLUME and their comparison, ending with
 # the comparison table and the picture's path (Config C trains networks for minutes: make config-c).
@@ -92,7 +93,7 @@ TILE ?= 25x25x5
 BENCH_CONFIGS ?= a b d
 ## bench-tile [TILE=25x25x5] [BENCH_CONFIGS="a b d"] -- the scale benchmark: every stage on a print-sized tile against sphere5mm9
 bench-tile: build
-	test -f data/volumes/tile$(TILE).npy || $(BIN)/make-volumes --tile $(TILE) --out-dir data/volumes --quiet
+	$(MAKE) --no-print-directory data/volumes/tile$(TILE).npy BIN=$(BIN)
 	$(MAKE) --no-print-directory $(addprefix config-,$(BENCH_CONFIGS)) VOLUME=sphere5mm9 QUALITY=draft BIN=$(BIN)
 	$(MAKE) --no-print-directory $(addprefix config-,$(BENCH_CONFIGS)) VOLUME=tile$(TILE) QUALITY=draft BIN=$(BIN)
 	$(BIN)/bench-scale --volume data/volumes/tile$(TILE).npy --reference data/volumes/sphere5mm9.npy --configs $(subst $(space),$(comma),$(strip $(BENCH_CONFIGS))) --json out/tile$(TILE)/scale.json

@@ -5,7 +5,7 @@
 # A volume is data/volumes/<v>.npy (+ .json sidecar) or data/volumes/<v>_discrete_volume.gz.
 VOLUME_FILE := $(firstword $(wildcard data/volumes/$(VOLUME).npy data/volumes/$(VOLUME)_discrete_volume.gz))
 ifeq ($(VOLUME_FILE),)
-  ifneq ($(filter $(VOLUME),$(GENERATED_VOLUMES)),)
+  ifneq ($(filter $(GENERATED_VOLUMES) tile%,$(VOLUME)),)
     VOLUME_FILE := data/volumes/$(VOLUME).npy
   endif
 endif
@@ -15,6 +15,10 @@ volumes: $(foreach v,$(GENERATED_VOLUMES),data/volumes/$(v).npy)
 
 data/volumes/%.npy: | build
 	$(BIN)/make-volumes --only $* --out-dir data/volumes --quiet
+
+# The print-sized tiles tile<X>x<Y>x<Z> (mm): white, the colour checker's pattern in the top 0.5 mm.
+data/volumes/tile%.npy: | build
+	$(BIN)/make-volumes --tile $* --out-dir data/volumes --quiet
 
 ## pyramid VOLUME=v KERNEL=gauss|box -- out/v/pyramid-KERNEL.npy
 pyramid: $(OUT)/pyramid-$(KERNEL).npy

@@ -108,9 +108,13 @@ training-repnets: $(RPNN_REPNET_SET)/manifest.json | build
 rpnn-model-repnet: training-repnets | build
 	$(BIN)/train-rpnn --data $(RPNN_REPNET_SET) --loss $(RPNN_LOSS) --source repnet --repnet-models $(TRAINING_REPNETS) --init $(RPNN_MODEL) --epochs $(FINETUNE_EPOCHS) --learning-rate $(FINETUNE_LR) --seed 1 --quiet -o $(RPNN_MODEL_REPNET)
 
-# 24 volumes no model saw (another seed), at 256 spp.
+# 24 volumes no model saw (another seed), at 4096 spp: the ground truth's own noise (RMSE 0.006)
+# then adds little to a ΔE2000 that eval-rpnn cannot correct for it (at 256 spp its RMSE of 0.024
+# was as large as the model's error, and the ΔE2000 of m34 read 4.37 instead of 2.38). About
+# 4.5 min of Monte Carlo on 2 cores.
+RPNN_HELDOUT_SPP ?= 4096
 $(RPNN_HELDOUT)/manifest.json: | build
-	$(BIN)/make-training-set --count 24 --seed 2 --first 1000 --samples-per-volume 600 --spp 256 --quiet -o $(RPNN_HELDOUT)
+	$(BIN)/make-training-set --count 24 --seed 2 --first 1000 --samples-per-volume 600 --spp $(RPNN_HELDOUT_SPP) --quiet -o $(RPNN_HELDOUT)
 
 ## rpnn-heldout -- the models' error on 24 held-out volumes (another seed) against Monte Carlo
 rpnn-heldout: $(RPNN_HELDOUT)/manifest.json | build

@@ -75,6 +75,23 @@ pub fn read_png(path: &Path) -> Result<Rgb8> {
     Ok(Rgb8 { width, height, data: rgb.into_raw() })
 }
 
+/// Reads an 8-bit colour PNG (RGB, or RGBA with the alpha dropped) that holds at least one
+/// pixel: a target image, where a grey or 16-bit image is more likely a mistake than meant.
+pub fn read_rgb_png(path: &Path) -> Result<Rgb8> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let image = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png)
+        .map_err(|e| Error::format(path, format!("not a readable PNG: {e}")))?;
+    if !matches!(image, DynamicImage::ImageRgb8(_) | DynamicImage::ImageRgba8(_)) {
+        return Err(Error::format(path, format!("not an 8-bit RGB image: its pixels are {:?}", image.color())));
+    }
+    let rgb = image.into_rgb8();
+    let (width, height) = (rgb.width() as usize, rgb.height() as usize);
+    if width == 0 || height == 0 {
+        return Err(Error::format(path, format!("empty image ({width} × {height} pixels)")));
+    }
+    Ok(Rgb8 { width, height, data: rgb.into_raw() })
+}
+
 /// Writes an RGB PNG atomically.
 pub fn write_png(path: &Path, image: &Rgb8) -> Result<()> {
     if image.width == 0 || image.height == 0 || image.width > u32::MAX as usize || image.height > u32::MAX as usize {

@@ -14,12 +14,20 @@
 //! every axis (tests check ⟨B x, y⟩ = ⟨x, Bᵀ y⟩ and equality with Config A's stencils).
 
 use crate::filters::pyramid::LEVELS;
-use crate::materials::CHANNELS;
+use crate::materials::{CHANNELS, Materials};
 use crate::stencil::{PATCH, StencilSource, VALUES_PER_CELL, VALUES_PER_VOXEL, kernel, level_start, value_index};
 use rayon::prelude::*;
 
 /// Values per voxel of the field: (σs, σa) per channel, channel-major.
 pub const FIELD_VALUES: usize = CHANNELS * VALUES_PER_CELL;
+
+/// The field (σs, σa per channel) of one label; air and labels without a material give 0.
+pub fn field_of(materials: &Materials, label: u8) -> [f64; FIELD_VALUES] {
+    std::array::from_fn(|i| {
+        let (s, a) = materials.coefficients_or_clear(label, i / VALUES_PER_CELL);
+        if i % VALUES_PER_CELL == 0 { s } else { a }
+    })
+}
 
 /// Corners per axis of a level (P + 1) and in all.
 const CORNERS: [usize; 3] = [PATCH[0] + 1, PATCH[1] + 1, PATCH[2] + 1];
@@ -274,7 +282,6 @@ fn corner_gradients(shape: [usize; 3], centre: [usize; 3], g: &[f32]) -> Vec<(us
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::materials::Materials;
     use crate::rng::Pcg32;
     use crate::stencil::BoxStencils;
     use crate::volume::Volume;
@@ -285,25 +292,13 @@ mod tests {
         Volume::new(shape, labels, [0.04, 0.08, 0.03])
     }
 
-    fn field_of(volume: &Volume, materials: &Materials) -> Vec<[f64; FIELD_VALUES]> {
-        volume
-            .labels
-            .iter()
-            .map(|&label| {
-                std::array::from_fn(|i| {
-                    let (s, a) = materials.coefficients_or_clear(label, i / 2);
-                    if i % 2 == 0 { s } else { a }
-                })
-            })
-            .collect()
-    }
-
     #[test]
     fn a_discrete_volume_gives_config_a_stencils() {
         let volume = random_volume([13, 9, 21], 1);
         let materials = Materials::thesis_table();
         let exact = BoxStencils::new(&volume, &materials).unwrap();
-        let field = FieldStencils::new(volume.shape, &field_of(&volume, &materials));
+        let values: Vec<[f64; FIELD_VALUES]> = volume.labels.iter().map(|&l| field_of(&materials, l)).collect();
+        let field = FieldStencils::new(volume.shape, &values);
         let (mut a, mut b) = (vec![0f32; VALUES_PER_VOXEL], vec![0f32; VALUES_PER_VOXEL]);
         for centre in [[0, 0, 0], [6, 4, 10], [12, 8, 20], [3, 0, 17]] {
             exact.fill(centre, &mut a);

@@ -26,9 +26,10 @@
 pub mod field;
 pub mod mixtures;
 mod problem;
+pub mod report;
 
 pub use mixtures::{INKS, Mixture, MixtureTable};
-pub use problem::{Evaluation, Problem, Settings, logits_of, optimize, softmax, softmax_backward};
+pub use problem::{Evaluation, Problem, Relaxation, Settings, logits_of, optimize, softmax, softmax_backward};
 
 use crate::generate::halftone::error_diffuse;
 use crate::io::png::Rgb8;
@@ -113,30 +114,52 @@ impl Layout {
         Ok(Layout { shape, face, positions, variables, column })
     }
 
-    /// The view of the face from outside (the pictures' projection).
-    pub fn projection(&self) -> Projection {
-        Projection::seen_from(Side { axis: self.face.axis(), positive: self.face.positive() })
+    /// Each position's pixel (column, row) in the view of the face, from the top-left of the
+    /// positions' extent.
+    pub fn pixels(&self) -> Vec<(usize, usize)> {
+        face_pixels(self.shape, self.face, &self.positions)
     }
+
+    /// The positions Monte Carlo judges: those at the centre of every `stride` × `stride` block
+    /// of the face's pixels (indices into `positions`, ascending), a stratified sample of about
+    /// 1/stride² of them.
+    pub fn judged(&self, stride: usize) -> Vec<usize> {
+        let stride = stride.max(1);
+        let mid = stride / 2;
+        self.pixels()
+            .iter()
+            .enumerate()
+            .filter(|(_, (c, r))| c % stride == mid && r % stride == mid)
+            .map(|(i, _)| i)
+            .collect()
+    }
+}
+
+/// Each of `positions`' pixel (column, row) in the view of `face` from outside (the pictures'
+/// projection), from the top-left of their extent.
+pub fn face_pixels(shape: [usize; 3], face: Face, positions: &[[usize; 3]]) -> Vec<(usize, usize)> {
+    let projection = Projection::seen_from(Side { axis: face.axis(), positive: face.positive() });
+    let pixels: Vec<(usize, usize)> = positions.iter().map(|&p| projection.pixel(shape, p)).collect();
+    let c0 = pixels.iter().map(|p| p.0).min().unwrap_or(0);
+    let r0 = pixels.iter().map(|p| p.1).min().unwrap_or(0);
+    pixels.iter().map(|&(c, r)| (c - c0, r - r0)).collect()
 }
 
 /// The target's linear RGB at every position of `layout`: `image` (sRGB) stretched over the
 /// positions' extent as seen from outside the face (x right and y up from +z, as the pictures
 /// draw it), sampled bilinearly in linear RGB at each voxel's centre, edges clamped.
 pub fn target_appearance(image: &Rgb8, layout: &Layout) -> Vec<[f64; CHANNELS]> {
-    let projection = layout.projection();
-    let pixels: Vec<(usize, usize)> = layout.positions.iter().map(|&p| projection.pixel(layout.shape, p)).collect();
-    let (c0, c1) = (pixels.iter().map(|p| p.0).min().unwrap_or(0), pixels.iter().map(|p| p.0).max().unwrap_or(0));
-    let (r0, r1) = (pixels.iter().map(|p| p.1).min().unwrap_or(0), pixels.iter().map(|p| p.1).max().unwrap_or(0));
+    let pixels = layout.pixels();
+    let columns = pixels.iter().map(|p| p.0).max().unwrap_or(0) + 1;
+    let rows = pixels.iter().map(|p| p.1).max().unwrap_or(0) + 1;
     let linear = |x: usize, y: usize| image.get(x, y).map(|v| srgb_to_linear(v as f64 / 255.0));
     let (w, h) = (image.width as f64, image.height as f64);
     pixels
         .iter()
         .map(|&(col, row)| {
             // The voxel's centre in the image's continuous coordinates (pixel centres at i + ½).
-            let u = (col - c0) as f64 + 0.5;
-            let v = (row - r0) as f64 + 0.5;
-            let x = (u / (c1 - c0 + 1) as f64 * w - 0.5).clamp(0.0, w - 1.0);
-            let y = (v / (r1 - r0 + 1) as f64 * h - 0.5).clamp(0.0, h - 1.0);
+            let x = ((col as f64 + 0.5) / columns as f64 * w - 0.5).clamp(0.0, w - 1.0);
+            let y = ((row as f64 + 0.5) / rows as f64 * h - 0.5).clamp(0.0, h - 1.0);
             let (x0, y0) = (x.floor() as usize, y.floor() as usize);
             let (x1, y1) = ((x0 + 1).min(image.width - 1), (y0 + 1).min(image.height - 1));
             let (fx, fy) = (x - x0 as f64, y - y0 as f64);

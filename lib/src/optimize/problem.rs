@@ -1,8 +1,8 @@
 //! The relaxed problem: fractions → expected coefficients → box stencils → m34 → CIELAB loss,
 //! with its exact gradient, and the Adam descent over softmax logits.
 
-use super::field::{FIELD_VALUES, FieldAdjoint, FieldStencils};
-use super::{INKS, Layout};
+use super::field::{FIELD_VALUES, FieldAdjoint, FieldStencils, field_of};
+use super::{INKS, Layout, discretize};
 use crate::materials::{CHANNELS, Materials};
 use crate::metrics::color::{delta_e2000, linear_rgb_to_lab, linear_rgb_to_lab_jacobian};
 use crate::nn::adam::Adam;
@@ -20,6 +20,9 @@ const BLOCK: usize = 1024;
 pub struct Problem<'a> {
     model: &'a M34,
     layout: &'a Layout,
+    volume: &'a Volume,
+    /// (σs, σa) per channel of every label.
+    labels: Vec<[f64; FIELD_VALUES]>,
     /// The field of every voxel with the variables' entries at 0.
     base: Vec<[f64; FIELD_VALUES]>,
     /// (σs, σa) per channel of each of [`INKS`].
@@ -40,32 +43,24 @@ pub struct Evaluation {
     pub gradient: Vec<[f64; INKS.len()]>,
 }
 
-/// The field (σs, σa per channel) of one label.
-fn field_of(materials: &Materials, label: u8) -> [f64; FIELD_VALUES] {
-    std::array::from_fn(|i| {
-        let (s, a) = materials.coefficients_or_clear(label, i / 2);
-        if i % 2 == 0 { s } else { a }
-    })
-}
-
 impl<'a> Problem<'a> {
     /// `volume`'s labels must all be in `materials`; `target` is linear RGB per position.
     pub fn new(
-        volume: &Volume,
+        volume: &'a Volume,
         materials: &Materials,
         model: &'a M34,
         layout: &'a Layout,
         target: Vec<[f64; CHANNELS]>,
     ) -> Problem<'a> {
         assert_eq!(target.len(), layout.positions.len(), "problem: one target per position");
-        let table: Vec<[f64; FIELD_VALUES]> = (0..=255u8).map(|l| field_of(materials, l)).collect();
-        let mut base: Vec<[f64; FIELD_VALUES]> = volume.labels.par_iter().map(|&l| table[l as usize]).collect();
+        let labels: Vec<[f64; FIELD_VALUES]> = (0..=255u8).map(|l| field_of(materials, l)).collect();
+        let mut base: Vec<[f64; FIELD_VALUES]> = volume.labels.par_iter().map(|&l| labels[l as usize]).collect();
         for &v in &layout.variables {
             base[v] = [0.0; FIELD_VALUES];
         }
         let inks = INKS.map(|ink| field_of(materials, ink));
         let target_lab = target.iter().map(|&t| linear_rgb_to_lab(t)).collect();
-        Problem { model, layout, base, inks, target, target_lab }
+        Problem { model, layout, volume, labels, base, inks, target, target_lab }
     }
 
     pub fn target(&self) -> &[[f64; CHANNELS]] {
@@ -81,11 +76,24 @@ impl<'a> Problem<'a> {
         field
     }
 
+    /// The field of the print that [`discretize`] makes of `fractions`.
+    fn discrete_field(&self, fractions: &[[f64; INKS.len()]]) -> Vec<[f64; FIELD_VALUES]> {
+        let print = discretize(self.volume, self.layout, fractions);
+        let mut field = self.base.clone();
+        for &v in &self.layout.variables {
+            field[v] = self.labels[print.labels[v] as usize];
+        }
+        field
+    }
+
     /// The loss and prediction at `fractions` (one vector per variable, in [`INKS`] order), and
-    /// the gradient with respect to them if `gradient`.
-    pub fn evaluate(&self, fractions: &[[f64; INKS.len()]], gradient: bool) -> Evaluation {
+    /// the gradient with respect to them if `gradient`, under `relaxation`.
+    pub fn evaluate(&self, fractions: &[[f64; INKS.len()]], relaxation: Relaxation, gradient: bool) -> Evaluation {
         assert_eq!(fractions.len(), self.layout.variables.len(), "problem: one fraction vector per variable");
-        let field = self.field(fractions);
+        let field = match relaxation {
+            Relaxation::Continuous => self.field(fractions),
+            Relaxation::StraightThrough => self.discrete_field(fractions),
+        };
         let (loss, appearance, field_gradient) = self.predict_field(&field, gradient);
         let gradient = match field_gradient {
             Some(g) => self
@@ -102,8 +110,9 @@ impl<'a> Problem<'a> {
 
     /// The prediction for a discrete volume of the same shape (the print as it will be made),
     /// through the same stencils: Config A's, up to f64 rounding.
-    pub fn predict_volume(&self, volume: &Volume, materials: &Materials) -> Evaluation {
-        let field: Vec<[f64; FIELD_VALUES]> = volume.labels.par_iter().map(|&l| field_of(materials, l)).collect();
+    pub fn predict_volume(&self, volume: &Volume) -> Evaluation {
+        assert_eq!(volume.shape, self.volume.shape, "problem: the print's shape differs");
+        let field: Vec<[f64; FIELD_VALUES]> = volume.labels.par_iter().map(|&l| self.labels[l as usize]).collect();
         let (loss, appearance, _) = self.predict_field(&field, false);
         let de2000 = self.mean_de2000(&appearance);
         Evaluation { loss, de2000, appearance, gradient: Vec::new() }
@@ -209,12 +218,45 @@ pub fn logits_of(fractions: &[[f64; INKS.len()]], floor: f64) -> Vec<f32> {
     fractions.iter().flat_map(|p| p.map(|v| (v.max(0.0) + floor).ln() as f32)).collect()
 }
 
+/// Where the loss and its gradient are evaluated during the descent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Relaxation {
+    /// At the fractions themselves: every variable voxel a mixture. m34 never saw mixed voxels
+    /// in training, and the optimum it finds there loses much of its gain when made discrete.
+    Continuous,
+    /// At the print that the fractions discretise to (the loss of a real print), with the
+    /// gradient of the mixture passed straight through to the fractions: the error diffusion
+    /// keeps each region's mean fractions, so it moves the print as the mixture would move.
+    StraightThrough,
+}
+
+impl Relaxation {
+    pub fn parse(name: &str) -> crate::Result<Relaxation> {
+        match name {
+            "continuous" => Ok(Relaxation::Continuous),
+            "straight-through" => Ok(Relaxation::StraightThrough),
+            other => Err(crate::Error::setting(
+                "relaxation",
+                format!("unknown {other:?}: use straight-through or continuous"),
+            )),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Relaxation::Continuous => "continuous",
+            Relaxation::StraightThrough => "straight-through",
+        }
+    }
+}
+
 /// The descent's settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Settings {
     pub iterations: usize,
     /// Adam's rate on the logits.
     pub learning_rate: f64,
+    pub relaxation: Relaxation,
 }
 
 /// Adam on the softmax logits from `start` for `settings.iterations` steps; `on_iteration(i,
@@ -233,7 +275,7 @@ pub fn optimize(
         let fractions = softmax(&logits);
         // The last point is only evaluated: no step follows it.
         let last = i == settings.iterations;
-        let evaluation = problem.evaluate(&fractions, !last);
+        let evaluation = problem.evaluate(&fractions, settings.relaxation, !last);
         on_iteration(i, &evaluation);
         if !last {
             adam.step(&mut logits, &softmax_backward(&fractions, &evaluation.gradient));

@@ -142,7 +142,7 @@ fn the_gradient_matches_finite_differences() {
             raw.map(|v| v / sum)
         })
         .collect();
-    let at = problem.evaluate(&fractions, true);
+    let at = problem.evaluate(&fractions, Relaxation::Continuous, true);
     assert!(at.loss.is_finite() && at.loss > 0.0);
     assert!(at.appearance.iter().flatten().all(|v| v.is_finite()));
     let (mut checked, mut kinks) = (0, 0);
@@ -153,7 +153,9 @@ fn the_gradient_matches_finite_differences() {
             let (mut plus, mut minus) = (fractions.clone(), fractions.clone());
             plus[i][m] += h;
             minus[i][m] -= h;
-            (problem.evaluate(&plus, false).loss - problem.evaluate(&minus, false).loss) / (2.0 * h)
+            (problem.evaluate(&plus, Relaxation::Continuous, false).loss
+                - problem.evaluate(&minus, Relaxation::Continuous, false).loss)
+                / (2.0 * h)
         };
         // m34 runs in f32, so a step below 1e-3 drowns in its rounding, and one above 1e-2
         // feels the curvature (the differences converge on the gradient from 0.04 down to 0.0025
@@ -181,19 +183,46 @@ fn descent_lowers_the_loss_and_the_discrete_prediction_is_config_a() {
     let problem = Problem::new(&volume, &materials, &model, &layout, target);
     let start = vec![[0.0, 0.0, 0.0, 0.0, 1.0]; layout.variables.len()];
     let mut losses = Vec::new();
-    let (best, evaluation) =
-        optimize(&problem, &start, Settings { iterations: 6, learning_rate: 0.2 }, |_, e| losses.push(e.loss));
+    let (best, evaluation) = optimize(
+        &problem,
+        &start,
+        Settings { iterations: 6, learning_rate: 0.2, relaxation: Relaxation::Continuous },
+        |_, e| losses.push(e.loss),
+    );
     assert_eq!(losses.len(), 7);
     assert!(losses.windows(2).all(|w| w[1] < w[0]) && evaluation.loss < 0.8 * losses[0], "losses {losses:?}");
     assert_eq!(evaluation.loss, losses.iter().cloned().fold(f64::INFINITY, f64::min));
     assert!(best.iter().all(|p| (p.iter().sum::<f64>() - 1.0).abs() < 1e-9));
     // The discrete print's prediction through the field equals Config A's pipeline.
     let print = discretize(&volume, &layout, &best);
-    let predicted = problem.predict_volume(&print, &materials);
+    let predicted = problem.predict_volume(&print);
     let exact = crate::stencil::BoxStencils::new(&print, &materials).unwrap();
     let x = crate::stencil::compute_stencils(&layout.positions, &exact);
     let config_a = model.predict(&x);
     for (p, a) in predicted.appearance.iter().flatten().zip(&config_a) {
         assert!((p - a).abs() <= 1e-5 * a.abs().max(1e-2), "{p} vs Config A's {a}");
     }
+}
+
+#[test]
+fn straight_through_evaluates_the_print_and_descends() {
+    let volume = block();
+    let layout = top(&volume, 0.1);
+    let model = shipped_model();
+    let materials = Materials::thesis_table();
+    let target = vec![[0.15, 0.25, 0.35]; layout.positions.len()];
+    let problem = Problem::new(&volume, &materials, &model, &layout, target);
+    let start = vec![[0.1, 0.2, 0.1, 0.0, 0.6]; layout.variables.len()];
+    // Its loss is the loss of the discrete print the fractions make.
+    let at = problem.evaluate(&start, Relaxation::StraightThrough, true);
+    let print = problem.predict_volume(&discretize(&volume, &layout, &start));
+    assert_eq!(at.appearance, print.appearance);
+    // The same terms, summed per chunk with the gradient and in one run without.
+    assert!((at.loss - print.loss).abs() <= 1e-12 * print.loss);
+    assert!(at.gradient.iter().flatten().all(|g| g.is_finite()) && at.gradient.iter().flatten().any(|&g| g != 0.0));
+    let mut losses = Vec::new();
+    let settings = Settings { iterations: 5, learning_rate: 0.3, relaxation: Relaxation::StraightThrough };
+    let (best, evaluation) = optimize(&problem, &start, settings, |_, e| losses.push(e.loss));
+    assert!(evaluation.loss < 0.9 * losses[0], "losses {losses:?}");
+    assert_eq!(problem.predict_volume(&discretize(&volume, &layout, &best)).appearance, evaluation.appearance);
 }

@@ -1,0 +1,295 @@
+//! optimize-print: the materials under one face of a print chosen so that the face shows a
+//! target image (docs/optimize.md), and the judgement of the result by Monte Carlo.
+
+use clap::{Parser, Subcommand};
+use printvol::io::atomic::OutputFolder;
+use printvol::io::npy;
+use printvol::io::png::{Rgb8, read_rgb_png, write_png};
+use printvol::log::{Log, peak_rss_mib, run_tool_naming};
+use printvol::materials::{BLACK, Materials, WHITE};
+use printvol::optimize::report::{self as files, Iteration, Report, Summary};
+use printvol::optimize::{
+    Layout, MixtureTable, Problem, Relaxation, Settings, discretize, face_pixels, media_relative, naive_fractions,
+    optimize, target_appearance,
+};
+use printvol::picture::figures::{de_colour, upscale};
+use printvol::picture::view::{Side, srgb_of, to_square_pixels};
+use printvol::surface::{Face, FaceSet, Positions};
+use printvol::volume::Volume;
+use printvol::{Error, Result};
+use printvol_bins::{MaterialsArg, QuietArg};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Optimises the materials within --depth-mm below one face of a print so that, as m34 predicts
+/// it on box stencils (Config A), the face shows --target: Adam on a softmax relaxation of the
+/// five printing materials per voxel, with the exact gradient (m34's input gradient, the adjoint
+/// of the box filter), then error-diffused back to one material per voxel. The naive baseline
+/// gives each column the measured mixture (--mixtures, from measure-mixtures) nearest its target.
+///
+///   optimize-print --volume V --target T.png --model DIR --mixtures M.json -o DIR
+///       writes DIR/ optimized_discrete_volume.gz naive_discrete_volume.gz positions.npy
+///       target.npy predicted_{relaxed,optimized,naive}.npy optimize.json (all or none)
+///   optimize-print report --dir DIR
+///       reads DIR's optimized_mc.npy and naive_mc.npy (mc-render at DIR/positions.npy) and
+///       writes DIR/report.json and DIR/optimize.png
+///
+/// The image is stretched over the face's extent as seen from outside (from +z: x right, y up),
+/// sampled bilinearly in linear RGB at each surface voxel, then mapped media-relative: its black
+/// and white become solid black's and solid white's measured appearance.
+#[derive(Parser)]
+#[command(name = "optimize-print", version, verbatim_doc_comment, args_conflicts_with_subcommands = true)]
+struct Args {
+    #[command(subcommand)]
+    command: Option<Command>,
+    /// The print: *_discrete_volume.gz, .npy with its sidecar, or .vdb.
+    #[arg(long)]
+    volume: Option<PathBuf>,
+    /// The target texture: an 8-bit RGB PNG.
+    #[arg(long, value_name = "T.png")]
+    target: Option<PathBuf>,
+    /// The face that carries the target (one of +z, -z, +y, -y, +x, -x).
+    #[arg(long, default_value = "+z")]
+    faces: String,
+    /// Depth below the face whose voxels may change, mm (a voxel counts if its centre is within).
+    #[arg(long, default_value_t = 1.0)]
+    depth_mm: f64,
+    /// Adam steps.
+    #[arg(long, default_value_t = 40)]
+    iterations: usize,
+    /// Adam's rate on the softmax logits.
+    #[arg(long, default_value_t = 0.1)]
+    learning_rate: f64,
+    /// Where the descent evaluates the loss: straight-through (at the print the fractions
+    /// discretise to, the gradient passed through to the fractions) or continuous (at the
+    /// mixtures themselves, which m34 never saw in training).
+    #[arg(long, default_value = "straight-through", value_parser = ["straight-through", "continuous"])]
+    relaxation: String,
+    /// Monte Carlo judges the centre voxel of every S × S block of the face's voxels
+    /// (judged_positions.npy): a stratified sample, so that it can afford enough samples per
+    /// voxel for its noise not to dominate the ΔE2000.
+    #[arg(long, default_value_t = 1, value_name = "S")]
+    judge_stride: usize,
+    /// The appearance model folder (m34, trained on box stencils).
+    #[arg(long, value_name = "DIR")]
+    model: Option<PathBuf>,
+    /// The mixture table of measure-mixtures.
+    #[arg(long, value_name = "M.json")]
+    mixtures: Option<PathBuf>,
+    #[command(flatten)]
+    materials: MaterialsArg,
+    #[command(flatten)]
+    quiet: QuietArg,
+    /// Output folder.
+    #[arg(short, long, value_name = "DIR")]
+    output: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Judges DIR's two prints by their Monte Carlo appearance: DIR/report.json, DIR/optimize.png.
+    Report {
+        #[arg(long, value_name = "DIR")]
+        dir: PathBuf,
+    },
+}
+
+fn main() -> std::process::ExitCode {
+    let args = Args::parse();
+    run_tool_naming(&[("depth", "--depth-mm"), ("materials", "--materials"), ("faces", "--faces")], || {
+        match &args.command {
+            Some(Command::Report { dir }) => report(dir, args.quiet.quiet),
+            None => run(&args),
+        }
+    })
+}
+
+fn required<'a>(value: &'a Option<PathBuf>, flag: &str) -> Result<&'a PathBuf> {
+    value.as_ref().ok_or_else(|| Error::invalid(format!("{flag} is required (or use the report subcommand)")))
+}
+
+fn parse_face(text: &str) -> Result<Face> {
+    let set: FaceSet = text.parse().map_err(|e: String| Error::setting("faces", e))?;
+    let faces: Vec<Face> = set.faces().collect();
+    match faces[..] {
+        [face] => Ok(face),
+        _ => Err(Error::setting(
+            "faces",
+            format!("{text:?}: give exactly one face; a print is optimised one face at a time"),
+        )),
+    }
+}
+
+fn run(args: &Args) -> Result<()> {
+    let started = Instant::now();
+    let (volume_path, target_path) = (required(&args.volume, "--volume")?, required(&args.target, "--target")?);
+    let (model_dir, mixtures_path) = (required(&args.model, "--model")?, required(&args.mixtures, "--mixtures")?);
+    let output = required(&args.output, "-o")?;
+    let log = Log::new("optimize-print", args.quiet.quiet);
+    if args.iterations == 0 || !(args.learning_rate.is_finite() && args.learning_rate > 0.0) || args.judge_stride == 0 {
+        return Err(Error::invalid("--iterations and --judge-stride must be at least 1 and --learning-rate positive"));
+    }
+    let face = parse_face(&args.faces)?;
+    let materials = Materials::load_or_default(args.materials.materials.as_deref())?;
+    let volume = Volume::load_checked(volume_path, &materials)?;
+    let image = read_rgb_png(target_path)?;
+    let layout = Layout::new(&volume, volume_path, face, args.depth_mm)?;
+    let table = MixtureTable::load(mixtures_path)?;
+    let (black, white) = (table.solid(BLACK).unwrap().appearance, table.solid(WHITE).unwrap().appearance);
+    let target = media_relative(&target_appearance(&image, &layout), black, white);
+    let (model, config) = printvol::rpnn::load_model(model_dir)?;
+    if !config.trained {
+        return Err(Error::format(model_dir, "the model is untrained: its gradient would mean nothing"));
+    }
+    log.event(
+        "start",
+        json!({"volume": volume_path, "face": face.name(), "positions": layout.positions.len(), "variables": layout.variables.len(), "depth_mm": args.depth_mm}),
+    );
+    let problem = Problem::new(&volume, &materials, &model, &layout, target);
+    let naive = naive_fractions(&layout, problem.target(), &table);
+    let naive_volume = discretize(&volume, &layout, &naive);
+
+    let progress = log.progress(args.iterations as u64 + 1, "optimising");
+    let mut history = Vec::new();
+    let relaxation = Relaxation::parse(&args.relaxation)?;
+    let settings = Settings { iterations: args.iterations, learning_rate: args.learning_rate, relaxation };
+    let (best, relaxed) = optimize(&problem, &naive, settings, |i, e| {
+        let step = Iteration { iteration: i, loss: e.loss, de2000: e.de2000, seconds: started.elapsed().as_secs_f64() };
+        log.event("iteration", json!(step));
+        history.push(step);
+        progress.inc(1);
+    });
+    progress.finish_and_clear();
+    let optimized_volume = discretize(&volume, &layout, &best);
+    let predicted_optimized = problem.predict_volume(&optimized_volume);
+    let predicted_naive = problem.predict_volume(&naive_volume);
+
+    let folder = OutputFolder::create(output)?;
+    let at = |name: &str| folder.path().join(name);
+    optimized_volume.save(&at(files::OPTIMIZED_VOLUME), None)?;
+    naive_volume.save(&at(files::NAIVE_VOLUME), None)?;
+    let rows: Vec<[i32; 3]> = layout.positions.iter().map(|p| p.map(|v| v as i32)).collect();
+    Positions::write(&at(files::POSITIONS), &rows)?;
+    let judged = layout.judged(args.judge_stride);
+    let judged_rows: Vec<[i32; 3]> = judged.iter().map(|&i| rows[i]).collect();
+    Positions::write(&at(files::JUDGED_POSITIONS), &judged_rows)?;
+    let judged_index: Vec<i32> = judged.iter().map(|&i| i as i32).collect();
+    npy::write_array(&at(files::JUDGED), &[judged.len()], &judged_index)?;
+    let n = layout.positions.len();
+    let target32: Vec<f32> = problem.target().iter().flatten().map(|&v| v as f32).collect();
+    npy::write_array(&at(files::TARGET), &[n, 3], &target32)?;
+    for (name, e) in [
+        (files::PREDICTED_RELAXED, &relaxed),
+        (files::PREDICTED_OPTIMIZED, &predicted_optimized),
+        (files::PREDICTED_NAIVE, &predicted_naive),
+    ] {
+        let values: Vec<f32> = e.appearance.iter().flatten().copied().collect();
+        npy::write_array(&at(name), &[n, 3], &values)?;
+    }
+    let summary = Summary {
+        tool: "optimize-print".into(),
+        volume: volume_path.clone(),
+        target_image: target_path.clone(),
+        model: model_dir.clone(),
+        mixtures: mixtures_path.clone(),
+        materials: Materials::source_description(args.materials.materials.as_deref()),
+        face: face.name().into(),
+        depth_mm: args.depth_mm,
+        iterations: args.iterations,
+        learning_rate: args.learning_rate,
+        relaxation: relaxation.name().into(),
+        positions: n,
+        variables: layout.variables.len(),
+        judge_stride: args.judge_stride.max(1),
+        judged: judged.len(),
+        black,
+        white,
+        predicted_de2000_naive: predicted_naive.de2000,
+        predicted_de2000_relaxed: relaxed.de2000,
+        predicted_de2000_optimized: predicted_optimized.de2000,
+        history,
+        seconds: started.elapsed().as_secs_f64(),
+        peak_rss_mib: peak_rss_mib(),
+    };
+    printvol::io::json::write_json(&at(files::SUMMARY), &summary)?;
+    folder.commit()?;
+    log.event(
+        "done",
+        json!({"output": output, "predicted_de2000_naive": summary.predicted_de2000_naive, "predicted_de2000_relaxed": summary.predicted_de2000_relaxed, "predicted_de2000_optimized": summary.predicted_de2000_optimized, "seconds": summary.seconds, "peak_rss_mib": summary.peak_rss_mib}),
+    );
+    Ok(())
+}
+
+/// Scale of the ΔE maps: 0 (dark) to this (bright).
+const DE_MAP_MAX: f64 = 10.0;
+
+fn report(dir: &Path, quiet: bool) -> Result<()> {
+    let log = Log::new("optimize-print", quiet);
+    let summary: Summary = printvol::io::json::read_json(&dir.join(files::SUMMARY))?;
+    let face = parse_face(&summary.face).map_err(|e| Error::format(dir.join(files::SUMMARY), e.to_string()))?;
+    let volume = Volume::load(&dir.join(files::OPTIMIZED_VOLUME))?;
+    let positions = Positions::read(&dir.join(files::POSITIONS), Some(volume.shape))?.indices();
+    let n = positions.len();
+    let judged_path = dir.join(files::JUDGED);
+    let judged: Vec<usize> = npy::read_array_shaped::<i32>(&judged_path, &[None])?
+        .data
+        .iter()
+        .map(|&i| {
+            usize::try_from(i)
+                .ok()
+                .filter(|&i| i < n)
+                .ok_or_else(|| Error::format(&judged_path, format!("row {i} is not one of the {n} positions")))
+        })
+        .collect::<Result<_>>()?;
+    let rgb = |name: &str, rows: usize| -> Result<Vec<f32>> {
+        let path = dir.join(name);
+        let data = npy::read_array_shaped::<f32>(&path, &[Some(rows), Some(3)])?.data;
+        match data.iter().position(|v| !v.is_finite()) {
+            Some(i) => Err(Error::format(&path, format!("non-finite value at row {}", i / 3))),
+            None => Ok(data),
+        }
+    };
+    let at_judged =
+        |all: Vec<f32>| -> Vec<f32> { judged.iter().flat_map(|&i| all[3 * i..3 * i + 3].to_vec()).collect() };
+    let target = at_judged(rgb(files::TARGET, n)?);
+    let predicted = at_judged(rgb(files::PREDICTED_OPTIMIZED, n)?);
+    let predicted_naive = at_judged(rgb(files::PREDICTED_NAIVE, n)?);
+    let (mc_optimized, mc_naive) = (rgb(files::MC_OPTIMIZED, judged.len())?, rgb(files::MC_NAIVE, judged.len())?);
+    let report = Report::new(&target, &predicted, &predicted_naive, &mc_optimized, &mc_naive);
+
+    // The pictures at the judged grid: one pixel per judged voxel, then square pixels.
+    let stride = summary.judge_stride.max(1);
+    let pixels = face_pixels(volume.shape, face, &positions);
+    let cells: Vec<(usize, usize)> = judged.iter().map(|&i| (pixels[i].0 / stride, pixels[i].1 / stride)).collect();
+    let (width, height) =
+        (cells.iter().map(|c| c.0).max().unwrap_or(0) + 1, cells.iter().map(|c| c.1).max().unwrap_or(0) + 1);
+    let projection =
+        printvol::picture::view::Projection::seen_from(Side { axis: face.axis(), positive: face.positive() });
+    let voxel = printvol::picture::view::voxel_size_along(&projection, volume.voxel_size_zyx());
+    let cell_mm = (voxel.0 * stride as f64, voxel.1 * stride as f64);
+    let paint = |colour: &dyn Fn(usize) -> [u8; 3]| {
+        let mut native = Rgb8::new(width, height, [128, 128, 128]);
+        for (k, &(c, r)) in cells.iter().enumerate() {
+            native.set(c, r, colour(k));
+        }
+        to_square_pixels(&native, cell_mm, cell_mm.0.min(cell_mm.1))
+    };
+    let de_naive = files::delta_e(&mc_naive, &target);
+    let de_optimized = files::delta_e(&mc_optimized, &target);
+    let items = vec![
+        ("target".to_string(), paint(&|k| srgb_of(&target, k))),
+        (format!("naive MC {:.2}", report.de2000_mc_naive), paint(&|k| srgb_of(&mc_naive, k))),
+        ("optimised pred".to_string(), paint(&|k| srgb_of(&predicted, k))),
+        (format!("optimised MC {:.2}", report.de2000_mc_optimized), paint(&|k| srgb_of(&mc_optimized, k))),
+        (format!("dE naive 0-{DE_MAP_MAX}"), paint(&|k| de_colour(de_naive[k], DE_MAP_MAX))),
+        (format!("dE optimised 0-{DE_MAP_MAX}"), paint(&|k| de_colour(de_optimized[k], DE_MAP_MAX))),
+    ];
+    let largest = items.iter().map(|(_, i)| i.width.max(i.height)).max().unwrap_or(1);
+    let factor = (240 / largest.max(1)).max(1);
+    let items: Vec<(String, Rgb8)> = items.into_iter().map(|(l, i)| (l, upscale(&i, factor))).collect();
+    printvol::io::json::write_json(&dir.join(files::REPORT), &report)?;
+    write_png(&dir.join(files::PICTURE), &printvol::picture::charts::panel(&items))?;
+    log.event("done", json!(report));
+    Ok(())
+}

@@ -1,0 +1,218 @@
+//! optimize-print and measure-mixtures end to end on a tiny print (issue 15), and their refusals
+//! of bad input: each names the file or the setting, exits 1 and leaves no output.
+
+mod common;
+
+use common::*;
+use printvol::io::npy::read_array;
+use printvol::materials::{AIR, CYAN, WHITE, YELLOW};
+use printvol::optimize::report::{Report, Summary};
+use printvol::volume::{PRINTER_VOXEL_MM_XYZ, Volume};
+use std::path::{Path, PathBuf};
+
+const OPTIMIZE: &str = env!("CARGO_BIN_EXE_optimize-print");
+const MIXTURES: &str = env!("CARGO_BIN_EXE_measure-mixtures");
+const RENDER: &str = env!("CARGO_BIN_EXE_mc-render");
+
+/// A 1 × 1 × 0.4 mm white block with a cyan/yellow top, air above and around.
+fn tiny_print(dir: &Path) -> PathBuf {
+    let shape = [18, 16, 28];
+    let mut volume = Volume::filled(shape, AIR, PRINTER_VOXEL_MM_XYZ);
+    for z in 1..16 {
+        for y in 2..14 {
+            for x in 2..26 {
+                let i = volume.index(z, y, x);
+                volume.labels[i] = if z >= 13 { if x < 14 { CYAN } else { YELLOW } } else { WHITE };
+            }
+        }
+    }
+    let path = dir.join("tiny.npy");
+    volume.save(&path, None).unwrap();
+    path
+}
+
+fn target_image(dir: &Path) -> PathBuf {
+    let mut image = printvol::io::png::Rgb8::new(4, 2, [200, 60, 40]);
+    image.set(3, 1, [30, 90, 220]);
+    let path = dir.join("target.png");
+    printvol::io::png::write_png(&path, &image).unwrap();
+    path
+}
+
+/// The five solid materials on small slabs, at few samples: enough for a baseline.
+fn mixtures(dir: &Path) -> PathBuf {
+    let path = dir.join("mixtures.json");
+    run_ok(
+        MIXTURES,
+        &[
+            "--steps",
+            "1",
+            "--slab-mm",
+            "1x1x0.3",
+            "--patch-mm",
+            "0.5",
+            "--spp",
+            "8",
+            "--quiet",
+            "-o",
+            path.to_str().unwrap(),
+        ],
+    );
+    path
+}
+
+fn model() -> String {
+    repo_root().join("data/models/m34").display().to_string()
+}
+
+#[test]
+fn a_tiny_print_is_optimised_and_judged() {
+    let dir = tempfile::tempdir().unwrap();
+    let (volume, target, table) = (tiny_print(dir.path()), target_image(dir.path()), mixtures(dir.path()));
+    let out = dir.path().join("opt");
+    let args = [
+        "--volume",
+        volume.to_str().unwrap(),
+        "--target",
+        target.to_str().unwrap(),
+        "--model",
+        &model(),
+        "--mixtures",
+        table.to_str().unwrap(),
+        "--iterations",
+        "3",
+        "--learning-rate",
+        "0.3",
+        "--depth-mm",
+        "0.2",
+        "--judge-stride",
+        "2",
+        "--quiet",
+        "-o",
+        out.to_str().unwrap(),
+    ];
+    run_ok(OPTIMIZE, &args);
+    let summary: Summary = printvol::io::json::read_json(&out.join("optimize.json")).unwrap();
+    // The top face: 12 × 24 voxels; 0.2 mm = 7 layers of 0.027 mm (centres up to 0.1755 mm).
+    assert_eq!(summary.positions, 12 * 24);
+    assert_eq!(summary.variables, 7 * 12 * 24);
+    assert_eq!(summary.judged, 6 * 12);
+    assert_eq!(summary.history.len(), 4);
+    assert!(summary.history.iter().all(|h| h.loss.is_finite() && h.de2000.is_finite()));
+    assert!(summary.predicted_de2000_relaxed <= summary.history[0].de2000 + 1e-9);
+    let original = Volume::load(&volume).unwrap();
+    for name in ["optimized_discrete_volume.gz", "naive_discrete_volume.gz"] {
+        let print = Volume::load(&out.join(name)).unwrap();
+        assert_eq!(print.shape, original.shape);
+        // Only the top 7 layers of the block change, and only between printing materials.
+        for (i, (&a, &b)) in original.labels.iter().zip(&print.labels).enumerate() {
+            let z = i / (16 * 28);
+            if a == AIR || z < 9 {
+                assert_eq!(a, b, "{name}: voxel {i} (z {z}) changed");
+            }
+        }
+    }
+    let positions = read_array::<i32>(&out.join("positions.npy")).unwrap();
+    assert_eq!(positions.shape, vec![12 * 24, 3]);
+    for name in ["target.npy", "predicted_relaxed.npy", "predicted_optimized.npy", "predicted_naive.npy"] {
+        let a = read_array::<f32>(&out.join(name)).unwrap();
+        assert_eq!(a.shape, vec![12 * 24, 3], "{name}");
+        assert!(a.data.iter().all(|v| v.is_finite() && *v >= 0.0), "{name}");
+    }
+    // The judge: mc-render at the judged positions, then the report.
+    for print in ["optimized", "naive"] {
+        let volume = out.join(format!("{print}_discrete_volume.gz"));
+        let mc = out.join(format!("{print}_mc.npy"));
+        run_ok(
+            RENDER,
+            &[
+                "--volume",
+                volume.to_str().unwrap(),
+                "--positions",
+                out.join("judged_positions.npy").to_str().unwrap(),
+                "--spp",
+                "16",
+                "--quiet",
+                "-o",
+                mc.to_str().unwrap(),
+            ],
+        );
+    }
+    run_ok(OPTIMIZE, &["report", "--dir", out.to_str().unwrap(), "--quiet"]);
+    let report: Report = printvol::io::json::read_json(&out.join("report.json")).unwrap();
+    assert_eq!(report.voxels, 6 * 12);
+    for v in [report.de2000_mc_naive, report.de2000_mc_optimized, report.de2000_pred_vs_mc_optimized] {
+        assert!(v.is_finite() && v > 0.0, "{report:?}");
+    }
+    assert!(report.mc_naive.p95 >= report.mc_naive.mean * 0.5);
+    assert!(out.join("optimize.png").exists());
+}
+
+#[test]
+fn bad_input_is_refused_by_name_and_leaves_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let (volume, target, table) = (tiny_print(dir.path()), target_image(dir.path()), mixtures(dir.path()));
+    let out = dir.path().join("opt");
+    let model = model();
+    let run = |volume: &Path, target: &Path, extra: &[&str], needle: &str| {
+        let mut args = vec![
+            "--volume",
+            volume.to_str().unwrap(),
+            "--target",
+            target.to_str().unwrap(),
+            "--model",
+            &model,
+            "--mixtures",
+            table.to_str().unwrap(),
+            "--iterations",
+            "1",
+            "--quiet",
+            "-o",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        assert_fails_cleanly(OPTIMIZE, &args, needle, Some(&out));
+    };
+    // Target images: unreadable, empty, not RGB.
+    let garbage = dir.path().join("garbage.png");
+    std::fs::write(&garbage, b"not a png at all").unwrap();
+    run(&volume, &garbage, &[], "garbage.png");
+    let missing = dir.path().join("missing.png");
+    run(&volume, &missing, &[], "missing.png");
+    let grey = dir.path().join("grey.png");
+    image::GrayImage::from_pixel(3, 3, image::Luma([90])).save(&grey).unwrap();
+    run(&volume, &grey, &[], "not an 8-bit RGB image");
+    // A face with no surface voxels: an all-air volume.
+    let air = dir.path().join("air.npy");
+    Volume::filled([6, 6, 6], AIR, PRINTER_VOXEL_MM_XYZ).save(&air, None).unwrap();
+    run(&air, &target, &[], "air.npy");
+    // A depth that reaches no voxel, and more than one face.
+    run(&volume, &target, &["--depth-mm", "0.01"], "reaches no voxel");
+    run(&volume, &target, &["--faces", "+z,-x"], "exactly one face");
+    // Labels the materials file lacks.
+    let mut odd = Volume::load(&volume).unwrap();
+    let i = odd.index(5, 5, 5);
+    odd.labels[i] = 9;
+    let odd_path = dir.path().join("odd.npy");
+    odd.save(&odd_path, None).unwrap();
+    run(&odd_path, &target, &[], "odd.npy");
+    // A mixture table without solid white.
+    let mut broken: serde_json::Value = printvol::io::json::read_json(&table).unwrap();
+    broken["mixtures"].as_array_mut().unwrap().retain(|m| m["fractions"][4].as_f64() != Some(1.0));
+    let broken_path = dir.path().join("broken.json");
+    printvol::io::json::write_json(&broken_path, &broken).unwrap();
+    let args = [
+        "--volume",
+        volume.to_str().unwrap(),
+        "--target",
+        target.to_str().unwrap(),
+        "--model",
+        &model,
+        "--mixtures",
+        broken_path.to_str().unwrap(),
+        "--quiet",
+        "-o",
+        out.to_str().unwrap(),
+    ];
+    assert_fails_cleanly(OPTIMIZE, &args, "no solid white", Some(&out));
+}
