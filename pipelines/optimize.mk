@@ -14,9 +14,9 @@ TARGET ?= data/images/astronaut128.png
 OPTIMIZE_FACE ?= +z
 OPTIMIZE_DEPTH_MM ?= 1.0
 OPTIMIZE_ITERATIONS ?= 24
-OPTIMIZE_LEARNING_RATE ?= 0.3
+OPTIMIZE_LEARNING_RATE ?= 0.8
 OPTIMIZE_JUDGE_STRIDE ?= 1
-OPTIMIZE_RELAXATION ?= straight-through
+OPTIMIZE_STRAIGHT_THROUGH ?= 0
 OPTIMIZE_JUDGE_SPP ?= 1024
 OPTIMIZE_OUT ?= $(OUT)/optimize
 
@@ -30,7 +30,7 @@ mixtures: | build
 optimize: $(VOLUME_FILE) | build
 	@mkdir -p $(dir $(OPTIMIZE_OUT))
 	$(BIN)/optimize-print --volume $(VOLUME_FILE) --target $(TARGET) --faces $(OPTIMIZE_FACE) --depth-mm $(OPTIMIZE_DEPTH_MM) \
-	  --iterations $(OPTIMIZE_ITERATIONS) --learning-rate $(OPTIMIZE_LEARNING_RATE) --relaxation $(OPTIMIZE_RELAXATION) --judge-stride $(OPTIMIZE_JUDGE_STRIDE) \
+	  --iterations $(OPTIMIZE_ITERATIONS) --learning-rate $(OPTIMIZE_LEARNING_RATE) --straight-through $(OPTIMIZE_STRAIGHT_THROUGH) --judge-stride $(OPTIMIZE_JUDGE_STRIDE) \
 	  --model $(RPNN_MODEL) --mixtures $(MIXTURES) --quiet -o $(OPTIMIZE_OUT) 2> $(OPTIMIZE_OUT).log
 	for print in optimized naive; do \
 	  $(BIN)/mc-render --volume $(OPTIMIZE_OUT)/$${print}_discrete_volume.gz --positions $(OPTIMIZE_OUT)/judged_positions.npy \

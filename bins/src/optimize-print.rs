@@ -7,10 +7,10 @@ use printvol::io::npy;
 use printvol::io::png::{Rgb8, read_rgb_png, write_png};
 use printvol::log::{Log, peak_rss_mib, run_tool_naming};
 use printvol::materials::{BLACK, Materials, WHITE};
-use printvol::optimize::report::{self as files, Iteration, Report, Summary};
+use printvol::optimize::report::{self as files, Iteration, Judged, Report, Summary};
 use printvol::optimize::{
-    Layout, MixtureTable, Problem, Relaxation, Settings, discretize, face_pixels, media_relative, naive_fractions,
-    optimize, target_appearance,
+    Layout, MixtureTable, Problem, Settings, discretize, face_pixels, media_relative, naive_fractions, optimize,
+    target_appearance,
 };
 use printvol::picture::figures::{de_colour, upscale};
 use printvol::picture::view::{Side, srgb_of, to_square_pixels};
@@ -59,13 +59,14 @@ struct Args {
     #[arg(long, default_value_t = 40)]
     iterations: usize,
     /// Adam's rate on the softmax logits.
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = 0.8)]
     learning_rate: f64,
-    /// Where the descent evaluates the loss: straight-through (at the print the fractions
-    /// discretise to, the gradient passed through to the fractions) or continuous (at the
-    /// mixtures themselves, which m34 never saw in training).
-    #[arg(long, default_value = "straight-through", value_parser = ["straight-through", "continuous"])]
-    relaxation: String,
+    /// How many of the last iterations evaluate the loss straight-through (at the print the
+    /// fractions discretise to, the gradient passed on to the fractions); the ones before
+    /// evaluate it at the mixtures themselves (continuous, faster, but m34 never saw mixed voxels
+    /// in training). The result is the best print of those last iterations.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    straight_through: usize,
     /// Monte Carlo judges the centre voxel of every S × S block of the face's voxels
     /// (judged_positions.npy): a stratified sample, so that it can afford enough samples per
     /// voxel for its noise not to dominate the ΔE2000.
@@ -152,10 +153,19 @@ fn run(args: &Args) -> Result<()> {
 
     let progress = log.progress(args.iterations as u64 + 1, "optimising");
     let mut history = Vec::new();
-    let relaxation = Relaxation::parse(&args.relaxation)?;
-    let settings = Settings { iterations: args.iterations, learning_rate: args.learning_rate, relaxation };
-    let (best, relaxed) = optimize(&problem, &naive, settings, |i, e| {
-        let step = Iteration { iteration: i, loss: e.loss, de2000: e.de2000, seconds: started.elapsed().as_secs_f64() };
+    let settings = Settings {
+        iterations: args.iterations,
+        learning_rate: args.learning_rate,
+        straight_through: args.straight_through,
+    };
+    let (best, relaxed) = optimize(&problem, &naive, settings, |i, relaxation, e| {
+        let step = Iteration {
+            iteration: i,
+            relaxation: relaxation.name().into(),
+            loss: e.loss,
+            de2000: e.de2000,
+            seconds: started.elapsed().as_secs_f64(),
+        };
         log.event("iteration", json!(step));
         history.push(step);
         progress.inc(1);
@@ -198,7 +208,7 @@ fn run(args: &Args) -> Result<()> {
         depth_mm: args.depth_mm,
         iterations: args.iterations,
         learning_rate: args.learning_rate,
-        relaxation: relaxation.name().into(),
+        straight_through: settings.straight_through,
         positions: n,
         variables: layout.variables.len(),
         judge_stride: args.judge_stride.max(1),
@@ -256,17 +266,27 @@ fn report(dir: &Path, quiet: bool) -> Result<()> {
     let predicted = at_judged(rgb(files::PREDICTED_OPTIMIZED, n)?);
     let predicted_naive = at_judged(rgb(files::PREDICTED_NAIVE, n)?);
     let (mc_optimized, mc_naive) = (rgb(files::MC_OPTIMIZED, judged.len())?, rgb(files::MC_NAIVE, judged.len())?);
-    let report = Report::new(&target, &predicted, &predicted_naive, &mc_optimized, &mc_naive);
-
-    // The pictures at the judged grid: one pixel per judged voxel, then square pixels.
-    let stride = summary.judge_stride.max(1);
     let pixels = face_pixels(volume.shape, face, &positions);
-    let cells: Vec<(usize, usize)> = judged.iter().map(|&i| (pixels[i].0 / stride, pixels[i].1 / stride)).collect();
-    let (width, height) =
-        (cells.iter().map(|c| c.0).max().unwrap_or(0) + 1, cells.iter().map(|c| c.1).max().unwrap_or(0) + 1);
     let projection =
         printvol::picture::view::Projection::seen_from(Side { axis: face.axis(), positive: face.positive() });
     let voxel = printvol::picture::view::voxel_size_along(&projection, volume.voxel_size_zyx());
+    let block_voxels = [voxel.0, voxel.1].map(|mm| ((files::BLOCK_MM / mm).round() as usize).max(1));
+    let judged_pixels: Vec<(usize, usize)> = judged.iter().map(|&i| pixels[i]).collect();
+    let (block, blocks) = files::blocks_of(&judged_pixels, block_voxels);
+    let arrays = Judged {
+        target: &target,
+        predicted_optimized: &predicted,
+        predicted_naive: &predicted_naive,
+        mc_optimized: &mc_optimized,
+        mc_naive: &mc_naive,
+    };
+    let report = Report::new(&arrays, &block, blocks, block_voxels);
+
+    // The pictures at the judged grid: one pixel per judged voxel, then square pixels.
+    let stride = summary.judge_stride.max(1);
+    let cells: Vec<(usize, usize)> = judged_pixels.iter().map(|&(c, r)| (c / stride, r / stride)).collect();
+    let (width, height) =
+        (cells.iter().map(|c| c.0).max().unwrap_or(0) + 1, cells.iter().map(|c| c.1).max().unwrap_or(0) + 1);
     let cell_mm = (voxel.0 * stride as f64, voxel.1 * stride as f64);
     let paint = |colour: &dyn Fn(usize) -> [u8; 3]| {
         let mut native = Rgb8::new(width, height, [128, 128, 128]);

@@ -231,17 +231,6 @@ pub enum Relaxation {
 }
 
 impl Relaxation {
-    pub fn parse(name: &str) -> crate::Result<Relaxation> {
-        match name {
-            "continuous" => Ok(Relaxation::Continuous),
-            "straight-through" => Ok(Relaxation::StraightThrough),
-            other => Err(crate::Error::setting(
-                "relaxation",
-                format!("unknown {other:?}: use straight-through or continuous"),
-            )),
-        }
-    }
-
     pub fn name(self) -> &'static str {
         match self {
             Relaxation::Continuous => "continuous",
@@ -256,18 +245,34 @@ pub struct Settings {
     pub iterations: usize,
     /// Adam's rate on the logits.
     pub learning_rate: f64,
-    pub relaxation: Relaxation,
+    /// How many of the last iterations are [`Relaxation::StraightThrough`]; the ones before are
+    /// [`Relaxation::Continuous`]: the continuous descent moves fast, and the straight-through
+    /// end corrects what discretising its optimum would lose.
+    pub straight_through: usize,
+}
+
+impl Settings {
+    /// The relaxation of iteration `i` (0 ..= iterations).
+    pub fn relaxation(&self, i: usize) -> Relaxation {
+        if i + self.straight_through.min(self.iterations + 1) > self.iterations {
+            Relaxation::StraightThrough
+        } else {
+            Relaxation::Continuous
+        }
+    }
 }
 
 /// Adam on the softmax logits from `start` for `settings.iterations` steps; `on_iteration(i,
-/// evaluation)` sees each point's evaluation (the gradient included). Returns the fractions with
-/// the lowest loss seen, and its evaluation without the gradient.
+/// relaxation, evaluation)` sees each point's evaluation (the gradient included). Returns the
+/// fractions with the lowest loss seen under the last iteration's relaxation (with a
+/// straight-through end, the best print), and its evaluation without the gradient.
 pub fn optimize(
     problem: &Problem,
     start: &[[f64; INKS.len()]],
     settings: Settings,
-    mut on_iteration: impl FnMut(usize, &Evaluation),
+    mut on_iteration: impl FnMut(usize, Relaxation, &Evaluation),
 ) -> (Vec<[f64; INKS.len()]>, Evaluation) {
+    let judged_by = settings.relaxation(settings.iterations);
     let mut logits = logits_of(start, 0.01);
     let mut adam = Adam::new(logits.len(), settings.learning_rate);
     let mut best: Option<(Vec<[f64; INKS.len()]>, Evaluation)> = None;
@@ -275,12 +280,13 @@ pub fn optimize(
         let fractions = softmax(&logits);
         // The last point is only evaluated: no step follows it.
         let last = i == settings.iterations;
-        let evaluation = problem.evaluate(&fractions, settings.relaxation, !last);
-        on_iteration(i, &evaluation);
+        let relaxation = settings.relaxation(i);
+        let evaluation = problem.evaluate(&fractions, relaxation, !last);
+        on_iteration(i, relaxation, &evaluation);
         if !last {
             adam.step(&mut logits, &softmax_backward(&fractions, &evaluation.gradient));
         }
-        if best.as_ref().is_none_or(|(_, b)| evaluation.loss < b.loss) {
+        if relaxation == judged_by && best.as_ref().is_none_or(|(_, b)| evaluation.loss < b.loss) {
             best = Some((fractions, Evaluation { gradient: Vec::new(), ..evaluation }));
         }
     }

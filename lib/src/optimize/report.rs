@@ -33,7 +33,10 @@ pub const PICTURE: &str = "optimize.png";
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Iteration {
     pub iteration: usize,
-    /// Mean ΔE76² against the target, and mean ΔE2000, of the relaxed prediction.
+    /// [`super::Relaxation::name`] of this iteration's evaluation.
+    pub relaxation: String,
+    /// Mean ΔE76² against the target, and mean ΔE2000, of the prediction (of the mixtures, or of
+    /// the print, as `relaxation` says).
     pub loss: f64,
     pub de2000: f64,
     pub seconds: f64,
@@ -52,8 +55,8 @@ pub struct Summary {
     pub depth_mm: f64,
     pub iterations: usize,
     pub learning_rate: f64,
-    /// [`super::Relaxation::name`].
-    pub relaxation: String,
+    /// The last iterations that were straight-through ([`super::Settings::straight_through`]).
+    pub straight_through: usize,
     pub positions: usize,
     pub variables: usize,
     /// The judged positions: every `judge_stride`-th pixel of the face per axis, `judged` of them.
@@ -94,6 +97,47 @@ pub struct Report {
     pub mc_optimized: Spread,
     pub pred_vs_mc_optimized: Spread,
     pub pred_vs_mc_naive: Spread,
+    /// The same as seen at a viewing resolution: linear RGB averaged over blocks of about
+    /// `block_mm` square of the face (`block_voxels` (right, up) voxels), the target too, then
+    /// ΔE2000 per block. A halftone varies from voxel to voxel on a scale the eye does not
+    /// resolve; the blocks keep what it does (and average out Monte Carlo noise).
+    pub block_mm: f64,
+    pub block_voxels: [usize; 2],
+    pub blocks: usize,
+    pub blocks_mc_naive: Spread,
+    pub blocks_mc_optimized: Spread,
+    pub blocks_pred_vs_mc_optimized: Spread,
+}
+
+/// The side of a viewing block: 0.17 mm, a pixel at 150 dpi (four printer voxels in x).
+pub const BLOCK_MM: f64 = 0.17;
+
+/// The block of each pixel (column, row) for blocks of `voxels` (right, up) pixels, numbered
+/// densely in order of first appearance, and their count.
+pub fn blocks_of(pixels: &[(usize, usize)], voxels: [usize; 2]) -> (Vec<usize>, usize) {
+    let mut ids = std::collections::HashMap::new();
+    let block = pixels
+        .iter()
+        .map(|&(c, r)| {
+            let key = (c / voxels[0].max(1), r / voxels[1].max(1));
+            let next = ids.len();
+            *ids.entry(key).or_insert(next)
+        })
+        .collect();
+    (block, ids.len())
+}
+
+/// The mean of (N, 3) rows per block.
+fn block_means(values: &[f32], block: &[usize], blocks: usize) -> Vec<f32> {
+    let mut sums = vec![[0.0f64; 3]; blocks];
+    let mut counts = vec![0usize; blocks];
+    for (row, &b) in values.chunks_exact(3).zip(block) {
+        for c in 0..3 {
+            sums[b][c] += row[c] as f64;
+        }
+        counts[b] += 1;
+    }
+    sums.iter().zip(&counts).flat_map(|(s, &n)| s.map(|v| (v / n as f64) as f32)).collect()
 }
 
 /// ΔE2000 of every row of two (N, 3) linear RGB arrays.
@@ -113,30 +157,43 @@ pub fn spread(values: &[f64]) -> Spread {
     Spread { mean: values.iter().sum::<f64>() / values.len() as f64, p95: sorted[rank - 1] }
 }
 
+/// The arrays a report compares, (N, 3) linear RGB each, in the order of the judged voxels.
+pub struct Judged<'a> {
+    pub target: &'a [f32],
+    pub predicted_optimized: &'a [f32],
+    pub predicted_naive: &'a [f32],
+    pub mc_optimized: &'a [f32],
+    pub mc_naive: &'a [f32],
+}
+
 impl Report {
-    /// From the target, the optimised print's prediction and both prints' Monte Carlo, all (N, 3).
-    pub fn new(
-        target: &[f32],
-        predicted_optimized: &[f32],
-        predicted_naive: &[f32],
-        mc_optimized: &[f32],
-        mc_naive: &[f32],
-    ) -> Report {
-        let mc_naive_s = spread(&delta_e(mc_naive, target));
-        let mc_optimized_s = spread(&delta_e(mc_optimized, target));
-        let pred_opt = spread(&delta_e(predicted_optimized, mc_optimized));
-        let pred_naive = spread(&delta_e(predicted_naive, mc_naive));
+    /// From the judged arrays, and each voxel's viewing block (`block`, `blocks` of them, of
+    /// `block_voxels` voxels).
+    pub fn new(j: &Judged, block: &[usize], blocks: usize, block_voxels: [usize; 2]) -> Report {
+        let mc_naive = spread(&delta_e(j.mc_naive, j.target));
+        let mc_optimized = spread(&delta_e(j.mc_optimized, j.target));
+        let pred_vs_mc_optimized = spread(&delta_e(j.predicted_optimized, j.mc_optimized));
+        let pred_vs_mc_naive = spread(&delta_e(j.predicted_naive, j.mc_naive));
+        let means = |v: &[f32]| block_means(v, block, blocks);
+        let target = means(j.target);
+        let (mc_opt, mc_nai) = (means(j.mc_optimized), means(j.mc_naive));
         Report {
-            voxels: target.len() / 3,
-            de2000_mc_naive: mc_naive_s.mean,
-            de2000_mc_optimized: mc_optimized_s.mean,
-            de2000_pred_vs_mc_optimized: pred_opt.mean,
-            de2000_pred_vs_mc_naive: pred_naive.mean,
-            gain: mc_optimized_s.mean / mc_naive_s.mean,
-            mc_naive: mc_naive_s,
-            mc_optimized: mc_optimized_s,
-            pred_vs_mc_optimized: pred_opt,
-            pred_vs_mc_naive: pred_naive,
+            voxels: j.target.len() / 3,
+            de2000_mc_naive: mc_naive.mean,
+            de2000_mc_optimized: mc_optimized.mean,
+            de2000_pred_vs_mc_optimized: pred_vs_mc_optimized.mean,
+            de2000_pred_vs_mc_naive: pred_vs_mc_naive.mean,
+            gain: mc_optimized.mean / mc_naive.mean,
+            mc_naive,
+            mc_optimized,
+            pred_vs_mc_optimized,
+            pred_vs_mc_naive,
+            block_mm: BLOCK_MM,
+            block_voxels,
+            blocks,
+            blocks_mc_naive: spread(&delta_e(&mc_nai, &target)),
+            blocks_mc_optimized: spread(&delta_e(&mc_opt, &target)),
+            blocks_pred_vs_mc_optimized: spread(&delta_e(&means(j.predicted_optimized), &mc_opt)),
         }
     }
 }
@@ -155,9 +212,34 @@ mod tests {
     #[test]
     fn a_perfect_print_scores_zero() {
         let t = [0.2f32, 0.3, 0.4, 0.5, 0.1, 0.05];
-        let r = Report::new(&t, &t, &t, &t, &[0.25, 0.3, 0.4, 0.5, 0.1, 0.05]);
+        let naive = [0.25, 0.3, 0.4, 0.5, 0.1, 0.05];
+        let j = Judged { target: &t, predicted_optimized: &t, predicted_naive: &t, mc_optimized: &t, mc_naive: &naive };
+        let r = Report::new(&j, &[0, 1], 2, [1, 1]);
         assert_eq!(r.de2000_mc_optimized, 0.0);
         assert_eq!(r.de2000_pred_vs_mc_optimized, 0.0);
         assert!(r.de2000_mc_naive > 0.0 && r.gain == 0.0);
+        assert_eq!(r.blocks_mc_naive, r.mc_naive);
+    }
+
+    #[test]
+    fn blocks_average_what_the_eye_does_not_resolve() {
+        // A checker of two colours whose mean is the target: every voxel is off, every 2 × 1
+        // block is exact.
+        let (a, b) = ([0.1f32, 0.2, 0.3], [0.3f32, 0.4, 0.5]);
+        let print: Vec<f32> = [a, b, a, b].concat();
+        let target: Vec<f32> = [[0.2f32, 0.3, 0.4]; 4].concat();
+        let pixels = [(0, 0), (1, 0), (0, 1), (1, 1)];
+        let (block, blocks) = blocks_of(&pixels, [2, 1]);
+        assert_eq!((block.clone(), blocks), (vec![0, 0, 1, 1], 2));
+        let j = Judged {
+            target: &target,
+            predicted_optimized: &print,
+            predicted_naive: &print,
+            mc_optimized: &print,
+            mc_naive: &print,
+        };
+        let r = Report::new(&j, &block, blocks, [2, 1]);
+        assert!(r.de2000_mc_optimized > 1.0);
+        assert!(r.blocks_mc_optimized.mean < 0.01, "{:?}", r.blocks_mc_optimized);
     }
 }

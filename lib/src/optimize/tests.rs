@@ -183,12 +183,11 @@ fn descent_lowers_the_loss_and_the_discrete_prediction_is_config_a() {
     let problem = Problem::new(&volume, &materials, &model, &layout, target);
     let start = vec![[0.0, 0.0, 0.0, 0.0, 1.0]; layout.variables.len()];
     let mut losses = Vec::new();
-    let (best, evaluation) = optimize(
-        &problem,
-        &start,
-        Settings { iterations: 6, learning_rate: 0.2, relaxation: Relaxation::Continuous },
-        |_, e| losses.push(e.loss),
-    );
+    let (best, evaluation) =
+        optimize(&problem, &start, Settings { iterations: 6, learning_rate: 0.2, straight_through: 0 }, |_, r, e| {
+            assert_eq!(r, Relaxation::Continuous);
+            losses.push(e.loss)
+        });
     assert_eq!(losses.len(), 7);
     assert!(losses.windows(2).all(|w| w[1] < w[0]) && evaluation.loss < 0.8 * losses[0], "losses {losses:?}");
     assert_eq!(evaluation.loss, losses.iter().cloned().fold(f64::INFINITY, f64::min));
@@ -221,8 +220,21 @@ fn straight_through_evaluates_the_print_and_descends() {
     assert!((at.loss - print.loss).abs() <= 1e-12 * print.loss);
     assert!(at.gradient.iter().flatten().all(|g| g.is_finite()) && at.gradient.iter().flatten().any(|&g| g != 0.0));
     let mut losses = Vec::new();
-    let settings = Settings { iterations: 5, learning_rate: 0.3, relaxation: Relaxation::StraightThrough };
-    let (best, evaluation) = optimize(&problem, &start, settings, |_, e| losses.push(e.loss));
+    let settings = Settings { iterations: 5, learning_rate: 0.3, straight_through: 6 };
+    let (best, evaluation) = optimize(&problem, &start, settings, |_, r, e| {
+        assert_eq!(r, Relaxation::StraightThrough);
+        losses.push(e.loss)
+    });
     assert!(evaluation.loss < 0.9 * losses[0], "losses {losses:?}");
     assert_eq!(problem.predict_volume(&discretize(&volume, &layout, &best)).appearance, evaluation.appearance);
+}
+
+#[test]
+fn a_straight_through_end_follows_the_continuous_descent() {
+    let settings = Settings { iterations: 5, learning_rate: 0.1, straight_through: 2 };
+    let phases: Vec<Relaxation> = (0..=5).map(|i| settings.relaxation(i)).collect();
+    use Relaxation::{Continuous as C, StraightThrough as S};
+    assert_eq!(phases, [C, C, C, C, S, S]);
+    assert_eq!(Settings { straight_through: 99, ..settings }.relaxation(0), S);
+    assert_eq!(Settings { straight_through: 0, ..settings }.relaxation(5), C);
 }
