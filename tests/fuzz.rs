@@ -58,6 +58,8 @@ const TRAIN: &str = env!("CARGO_BIN_EXE_train-rpnn");
 const COMPARE: &str = env!("CARGO_BIN_EXE_compare");
 const TRAINING_SET: &str = env!("CARGO_BIN_EXE_make-training-set");
 const REPNET: &str = env!("CARGO_BIN_EXE_train-repnet");
+const OPTIMIZE: &str = env!("CARGO_BIN_EXE_optimize-print");
+const MIXTURES: &str = env!("CARGO_BIN_EXE_measure-mixtures");
 
 /// One way to run a tool: `mutate` is the seed file (relative to the seed folder; its first
 /// component is the folder copied into the case) that each case mutates, or `""` for a case that
@@ -165,6 +167,15 @@ const TARGETS: &[Target] = &[
     t("compare", COMPARE, "cmp/config-d/log.json", &["--dir", "@cmp", "--name", "v", "-o", "#c"]),
     t("compare", COMPARE, "cmp/config-a/appearance.npy", &["--dir", "@cmp", "--name", "v", "-o", "#c"]),
     t("compare", COMPARE, "cmp/config-d/appearance.stderr.npy", &["--dir", "@cmp", "--name", "v", "-o", "#c"]),
+    // Print preparation: the target image, the mixture table, the volume, the shipped m34, arguments.
+    t("optimize-print", OPTIMIZE, "png/a.png", &["--volume", "@vol/vol.npy", "--target", "@png/a.png", "--model", "@m34", "--mixtures", "@opt/mix.json", "--iterations", "1", "-o", "#o"]),
+    t("optimize-print", OPTIMIZE, "opt/mix.json", &["--volume", "@vol/vol.npy", "--target", "@png/a.png", "--model", "@m34", "--mixtures", "@opt/mix.json", "--iterations", "1", "-o", "#o"]),
+    t("optimize-print", OPTIMIZE, VOL_GZ, &["--volume", "@vol/vol_discrete_volume.gz", "--target", "@png/a.png", "--model", "@m34", "--mixtures", "@opt/mix.json", "--iterations", "1", "-o", "#o"]),
+    t("optimize-print", OPTIMIZE, "m34/weights.safetensors", &["--volume", "@vol/vol.npy", "--target", "@png/a.png", "--model", "@m34", "--mixtures", "@opt/mix.json", "--iterations", "1", "-o", "#o"]),
+    t("optimize-print", OPTIMIZE, "", &["--volume", "@vol/vol.npy", "--target", "@png/a.png", "--model", "@m34", "--mixtures", "@opt/mix.json", "--iterations", "1", "--depth-mm", "%", "-o", "#o"]),
+    t("optimize-print", OPTIMIZE, "", &["--volume", "@vol/vol.npy", "--target", "@png/a.png", "--model", "@m34", "--mixtures", "@opt/mix.json", "--iterations", "1", "--learning-rate", "%", "-o", "#o"]),
+    t("measure-mixtures", MIXTURES, "mat/m.json", &["--steps", "1", "--slab-mm", "0.4x0.4x0.1", "--patch-mm", "0.2", "--spp", "2", "--materials", "@mat/m.json", "-o", "#m.json"]),
+    t("measure-mixtures", MIXTURES, "", &["--steps", "1", "--slab-mm", "0.4x0.4x0.1", "--patch-mm", "%", "--spp", "2", "-o", "#m.json"]),
 ];
 
 /// Extremes for a numeric command-line argument.
@@ -246,6 +257,18 @@ fn make_seeds(root: &Path) {
         ],
     );
     std::fs::copy(common_root().join("data/materials/thesis-table-3.1.json"), mat.join("m.json")).unwrap();
+    // The shipped m34 (optimize-print refuses an untrained model) and a tiny mixture table.
+    let m34 = sub("m34");
+    for f in ["config.json", "weights.safetensors"] {
+        std::fs::copy(common_root().join("data/models/m34").join(f), m34.join(f)).unwrap();
+    }
+    let opt = sub("opt");
+    let mixtures: Vec<String> = ["--steps", "1", "--slab-mm", "0.4x0.4x0.1", "--patch-mm", "0.2", "--spp", "2", "-o"]
+        .iter()
+        .map(|a| a.to_string())
+        .chain([s(&opt.join("mix.json"))])
+        .collect();
+    run_seed_tool(MIXTURES, &mixtures);
     let surf_tmp = root.join("surf-tmp");
     run_seed_tool(SURFACE, &["--volume".into(), vnpy.clone(), "-o".into(), s(&surf_tmp)]);
     for f in ["positions.npy", "faces.npy", "normals.npy"] {
