@@ -196,6 +196,17 @@ fn bad_input_is_refused_by_name_and_leaves_nothing() {
     let odd_path = dir.path().join("odd.npy");
     odd.save(&odd_path, None).unwrap();
     run(&odd_path, &target, &[], "odd.npy");
+    // A volume whose descent would need more memory than the allocation limit allows.
+    let limited = std::process::Command::new(OPTIMIZE)
+        .args(["--volume", volume.to_str().unwrap(), "--target", target.to_str().unwrap(), "--model", &model])
+        .args(["--mixtures", table.to_str().unwrap(), "--quiet", "-o", out.to_str().unwrap()])
+        .env("PRINTVOL_MAX_ALLOCATION_BYTES", "1M")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&limited.stderr);
+    assert_eq!(limited.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("tiny.npy") && stderr.contains("allocation limit"), "{stderr}");
+    assert!(!out.exists());
     // A mixture table without solid white.
     let mut broken: serde_json::Value = printvol::io::json::read_json(&table).unwrap();
     broken["mixtures"].as_array_mut().unwrap().retain(|m| m["fractions"][4].as_f64() != Some(1.0));

@@ -136,8 +136,15 @@ fn run(args: &Args) -> Result<()> {
     let volume = Volume::load_checked(volume_path, &materials)?;
     let image = read_rgb_png(target_path)?;
     let layout = Layout::new(&volume, volume_path, face, args.depth_mm)?;
+    // The descent's fields take 192 bytes per voxel, 190 times the labels: checked before they exist.
+    printvol::limits::check_bytes(
+        &format!("optimising {} ({:?} voxels)", volume_path.display(), volume.shape),
+        Problem::bytes_needed(volume.shape),
+    )?;
     let table = MixtureTable::load(mixtures_path)?;
-    let (black, white) = (table.solid(BLACK).unwrap().appearance, table.solid(WHITE).unwrap().appearance);
+    // MixtureTable::load refuses a table without either.
+    let solid = |ink| table.solid(ink).expect("a loaded table has solid black and white").appearance;
+    let (black, white) = (solid(BLACK), solid(WHITE));
     let target = media_relative(&target_appearance(&image, &layout), black, white);
     let (model, config) = printvol::rpnn::load_model(model_dir)?;
     if !config.trained {

@@ -44,6 +44,13 @@ pub struct Evaluation {
 }
 
 impl<'a> Problem<'a> {
+    /// Bytes the descent holds for a volume of `shape`: the fixed field, the current field, its
+    /// summed-area table and the adjoint's difference array, [`FIELD_VALUES`] f64 per voxel each.
+    pub fn bytes_needed(shape: [usize; 3]) -> u128 {
+        let corners: u128 = shape.iter().map(|&n| n as u128 + 1).product();
+        4 * corners * (FIELD_VALUES * std::mem::size_of::<f64>()) as u128
+    }
+
     /// `volume`'s labels must all be in `materials`; `target` is linear RGB per position.
     pub fn new(
         volume: &'a Volume,

@@ -91,8 +91,8 @@ pub struct Report {
     pub de2000_mc_optimized: f64,
     pub de2000_pred_vs_mc_optimized: f64,
     pub de2000_pred_vs_mc_naive: f64,
-    /// de2000_mc_optimized / de2000_mc_naive.
-    pub gain: f64,
+    /// de2000_mc_optimized / de2000_mc_naive (absent where the naive print is exact).
+    pub gain: Option<f64>,
     pub mc_naive: Spread,
     pub mc_optimized: Spread,
     pub pred_vs_mc_optimized: Spread,
@@ -183,7 +183,7 @@ impl Report {
             de2000_mc_optimized: mc_optimized.mean,
             de2000_pred_vs_mc_optimized: pred_vs_mc_optimized.mean,
             de2000_pred_vs_mc_naive: pred_vs_mc_naive.mean,
-            gain: mc_optimized.mean / mc_naive.mean,
+            gain: (mc_naive.mean > 0.0).then(|| mc_optimized.mean / mc_naive.mean),
             mc_naive,
             mc_optimized,
             pred_vs_mc_optimized,
@@ -217,7 +217,7 @@ mod tests {
         let r = Report::new(&j, &[0, 1], 2, [1, 1]);
         assert_eq!(r.de2000_mc_optimized, 0.0);
         assert_eq!(r.de2000_pred_vs_mc_optimized, 0.0);
-        assert!(r.de2000_mc_naive > 0.0 && r.gain == 0.0);
+        assert!(r.de2000_mc_naive > 0.0 && r.gain == Some(0.0));
         assert_eq!(r.blocks_mc_naive, r.mc_naive);
     }
 
