@@ -12,12 +12,13 @@ use std::path::Path;
 type Graph = BTreeMap<String, BTreeSet<String>>;
 
 /// The README's layers, lowest first.
-const LAYERS: [&[&str]; 5] = [
+const LAYERS: [&[&str]; 6] = [
     &["error", "limits", "rng", "log", "io", "materials", "metrics"],
     &["vdb", "volume"],
     &["generate", "filters", "surface", "transport"],
     &["nn", "stencil", "repnet", "rpnn"],
     &["picture", "evaluation"],
+    &["optimize"],
 ];
 
 fn layer_of(module: &str) -> Option<usize> {

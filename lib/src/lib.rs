@@ -18,9 +18,10 @@
 //! - [`repnet`]: the representation network (encoding, MLP, training, save/load, query);
 //! - [`stencil`]: the appearance network's 9-level stencils from box sums (Config A) or the Gaussian pyramid (Config B);
 //! - [`rpnn`]: the appearance network m34 (Rittig et al. 2021): forward and backward passes, model folders;
-//! - [`optimize`]: print preparation: the materials under a face chosen by gradient descent through box stencils and m34 so that it shows a target texture;
 //! - [`evaluation`]: Configs A–D of a volume against each other and the thesis (Tables 5.9, 5.10, speed against error);
 //! - [`picture`]: PNG figures: surface views, slices, scatter plots, training curves, panels;
+//! - [`optimize`]: print preparation: the materials under a face chosen by gradient descent through
+//!   box stencils and m34 so that the face shows a target texture;
 //! - [`log`]: JSON-lines logs and progress bars shared by every tool.
 
 pub mod error;
