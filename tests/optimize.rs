@@ -154,7 +154,7 @@ fn bad_input_is_refused_by_name_and_leaves_nothing() {
     let (volume, target, table) = (tiny_print(dir.path()), target_image(dir.path()), mixtures(dir.path()));
     let out = dir.path().join("opt");
     let model = model();
-    let run = |volume: &Path, target: &Path, extra: &[&str], needle: &str| {
+    let run_with = |volume: &Path, target: &Path, table: &Path, extra: &[&str], needle: &str| {
         let mut args = vec![
             "--volume",
             volume.to_str().unwrap(),
@@ -173,6 +173,8 @@ fn bad_input_is_refused_by_name_and_leaves_nothing() {
         args.extend_from_slice(extra);
         assert_fails_cleanly(OPTIMIZE, &args, needle, Some(&out));
     };
+    let run =
+        |volume: &Path, target: &Path, extra: &[&str], needle: &str| run_with(volume, target, &table, extra, needle);
     // Target images: unreadable, empty, not RGB.
     let garbage = dir.path().join("garbage.png");
     std::fs::write(&garbage, b"not a png at all").unwrap();
@@ -212,18 +214,5 @@ fn bad_input_is_refused_by_name_and_leaves_nothing() {
     broken["mixtures"].as_array_mut().unwrap().retain(|m| m["fractions"][4].as_f64() != Some(1.0));
     let broken_path = dir.path().join("broken.json");
     printvol::io::json::write_json(&broken_path, &broken).unwrap();
-    let args = [
-        "--volume",
-        volume.to_str().unwrap(),
-        "--target",
-        target.to_str().unwrap(),
-        "--model",
-        &model,
-        "--mixtures",
-        broken_path.to_str().unwrap(),
-        "--quiet",
-        "-o",
-        out.to_str().unwrap(),
-    ];
-    assert_fails_cleanly(OPTIMIZE, &args, "no solid white", Some(&out));
+    run_with(&volume, &target, &broken_path, &[], "no solid white");
 }

@@ -28,6 +28,14 @@ fn top(volume: &Volume, depth_mm: f64) -> Layout {
     Layout::new(volume, Path::new("block"), Face::new(0, true), depth_mm).unwrap()
 }
 
+/// The block, its top 0.1 mm as the variables, the shipped m34 and thesis Table 3.1: what a
+/// problem on the block borrows.
+fn block_problem_parts() -> (Volume, Layout, M34, Materials) {
+    let volume = block();
+    let layout = top(&volume, 0.1);
+    (volume, layout, shipped_model(), Materials::thesis_table())
+}
+
 #[test]
 fn the_layout_is_the_columns_below_the_face() {
     let volume = block();
@@ -128,10 +136,7 @@ fn softmax_is_stable_and_its_backward_matches_finite_differences() {
 /// differences of the loss itself.
 #[test]
 fn the_gradient_matches_finite_differences() {
-    let volume = block();
-    let layout = top(&volume, 0.1);
-    let model = shipped_model();
-    let materials = Materials::thesis_table();
+    let (volume, layout, model, materials) = block_problem_parts();
     let target = vec![[0.3, 0.2, 0.1]; layout.positions.len()];
     let problem = Problem::new(&volume, &materials, &model, &layout, target);
     let mut rng = Pcg32::new(3, 1);
@@ -175,10 +180,7 @@ fn the_gradient_matches_finite_differences() {
 
 #[test]
 fn descent_lowers_the_loss_and_the_discrete_prediction_is_config_a() {
-    let volume = block();
-    let layout = top(&volume, 0.1);
-    let model = shipped_model();
-    let materials = Materials::thesis_table();
+    let (volume, layout, model, materials) = block_problem_parts();
     let target = vec![[0.15, 0.25, 0.35]; layout.positions.len()];
     let problem = Problem::new(&volume, &materials, &model, &layout, target);
     let start = vec![[0.0, 0.0, 0.0, 0.0, 1.0]; layout.variables.len()];
@@ -205,10 +207,7 @@ fn descent_lowers_the_loss_and_the_discrete_prediction_is_config_a() {
 
 #[test]
 fn straight_through_evaluates_the_print_and_descends() {
-    let volume = block();
-    let layout = top(&volume, 0.1);
-    let model = shipped_model();
-    let materials = Materials::thesis_table();
+    let (volume, layout, model, materials) = block_problem_parts();
     let target = vec![[0.15, 0.25, 0.35]; layout.positions.len()];
     let problem = Problem::new(&volume, &materials, &model, &layout, target);
     let start = vec![[0.1, 0.2, 0.1, 0.0, 0.6]; layout.variables.len()];
