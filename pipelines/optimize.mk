@@ -22,12 +22,18 @@ OPTIMIZE_OUT ?= $(OUT)/optimize
 
 .PHONY: mixtures optimize
 
-## mixtures -- the measured appearance of homogeneous material mixtures (naive baseline of make optimize)
+measure-mixtures = $(BIN)/measure-mixtures --steps 4 --slab-mm 10x10x3 --patch-mm 1 --spp 256 --seed 0 --quiet -o $(MIXTURES)
+
+## mixtures -- measure again the appearance of homogeneous material mixtures (naive baseline of make optimize)
 mixtures: | build
-	$(BIN)/measure-mixtures --steps 4 --slab-mm 10x10x3 --patch-mm 1 --spp 256 --seed 0 --quiet -o $(MIXTURES)
+	$(measure-mixtures)
+
+# The shipped table, made only where it is missing.
+$(MIXTURES): | build
+	$(measure-mixtures)
 
 ## optimize VOLUME=v [TARGET=img.png] -- optimise v's +z face to show TARGET, judge optimised and naive prints by Monte Carlo
-optimize: $(VOLUME_FILE) | build
+optimize: $(VOLUME_FILE) $(MIXTURES) | build
 	@mkdir -p $(dir $(OPTIMIZE_OUT))
 	$(BIN)/optimize-print --volume $(VOLUME_FILE) --target $(TARGET) --faces $(OPTIMIZE_FACE) --depth-mm $(OPTIMIZE_DEPTH_MM) \
 	  --iterations $(OPTIMIZE_ITERATIONS) --learning-rate $(OPTIMIZE_LEARNING_RATE) --straight-through $(OPTIMIZE_STRAIGHT_THROUGH) --judge-stride $(OPTIMIZE_JUDGE_STRIDE) \
