@@ -209,6 +209,26 @@ fn bad_input_is_refused_by_name_and_leaves_nothing() {
     assert_eq!(limited.status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("tiny.npy") && stderr.contains("allocation limit"), "{stderr}");
     assert!(!out.exists());
+    // A run that would replace the volume it reads (a print of an earlier run, rerun in place).
+    let again = dir.path().join("again");
+    std::fs::create_dir_all(&again).unwrap();
+    let earlier = again.join("optimized_discrete_volume.gz");
+    Volume::load(&volume).unwrap().save(&earlier, None).unwrap();
+    let args = [
+        "--volume",
+        earlier.to_str().unwrap(),
+        "--target",
+        target.to_str().unwrap(),
+        "--model",
+        &model,
+        "--mixtures",
+        table.to_str().unwrap(),
+        "--quiet",
+        "-o",
+        again.to_str().unwrap(),
+    ];
+    assert_fails_cleanly(OPTIMIZE, &args, "refusing to overwrite an input", None);
+    assert!(earlier.exists());
     // A mixture table without solid white.
     let mut broken: serde_json::Value = printvol::io::json::read_json(&table).unwrap();
     broken["mixtures"].as_array_mut().unwrap().retain(|m| m["fractions"][4].as_f64() != Some(1.0));

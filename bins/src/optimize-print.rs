@@ -17,7 +17,7 @@ use printvol::picture::view::{Side, srgb_of, to_square_pixels};
 use printvol::surface::{Face, FaceSet, Positions};
 use printvol::volume::Volume;
 use printvol::{Error, Result};
-use printvol_bins::{MaterialsArg, QuietArg};
+use printvol_bins::{MaterialsArg, QuietArg, refuse_output_over_input};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -132,11 +132,17 @@ fn run(args: &Args) -> Result<()> {
         return Err(Error::invalid("--iterations and --judge-stride must be at least 1 and --learning-rate positive"));
     }
     let face = parse_face(&args.faces)?;
+    // A rerun on a print of an earlier run must not replace the volume it reads.
+    let outputs: Vec<PathBuf> = [files::OPTIMIZED_VOLUME, files::NAIVE_VOLUME].iter().map(|f| output.join(f)).collect();
+    refuse_output_over_input(
+        &outputs.iter().map(PathBuf::as_path).collect::<Vec<_>>(),
+        &[volume_path.as_path(), target_path.as_path(), mixtures_path.as_path()],
+    )?;
     let materials = Materials::load_or_default(args.materials.materials.as_deref())?;
     let volume = Volume::load_checked(volume_path, &materials)?;
     let image = read_rgb_png(target_path)?;
     let layout = Layout::new(&volume, volume_path, face, args.depth_mm)?;
-    // The descent's fields take 192 bytes per voxel, 190 times the labels: checked before they exist.
+    // The descent's fields take 192 bytes per voxel, 192 times the labels: checked before they exist.
     printvol::limits::check_bytes(
         &format!("optimising {} ({:?} voxels)", volume_path.display(), volume.shape),
         Problem::bytes_needed(volume.shape),
