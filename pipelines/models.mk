@@ -150,3 +150,22 @@ $(RPNN_STUDY)/%/heldout.json: $(RPNN_STUDY)/%/weights.safetensors $(RPNN_HELDOUT
 ## rpnn-study -- spp against voxels at equal Monte Carlo time, and the losses, scored on the held-out set
 rpnn-study: $(foreach m,$(RPNN_STUDY_MODELS),$(RPNN_STUDY)/$(m)/heldout.json)
 	@for m in $(RPNN_STUDY_MODELS); do printf '%s\t' $$m; tail -1 $(RPNN_STUDY)/$$m/heldout.md; done
+
+# Data size at equal training (issue 11: would more data close the gap?): m34 from the reference
+# initialisation on the first 1, 2, 4 and 8 parts of the training set (40, 80, 160 and 320
+# volumes), each for the same number of sample-steps (16, 8, 4 and 2 epochs, each with a cosine
+# over its own length: about 2.8 M steps), scored on the held-out set. The last epoch's RMSE on the
+# training subset and on the run's own validation volumes is in each log.jsonl.
+RPNN_SIZE_STUDY := out/rpnn-size-study
+RPNN_SIZE_PARTS ?= 1 2 4 8
+RPNN_SIZE_EPOCHS_OF_ALL ?= 2
+.PHONY: rpnn-size-study
+.SECONDARY: $(foreach n,$(RPNN_SIZE_PARTS),$(RPNN_SIZE_STUDY)/parts-$(n)/weights.safetensors)
+$(RPNN_SIZE_STUDY)/parts-%/weights.safetensors: $(addsuffix /manifest.json,$(RPNN_TRAINING_SETS)) | build
+	epochs=$$(( $(RPNN_SIZE_EPOCHS_OF_ALL) * $(RPNN_PARTS) / $* )); \
+	$(BIN)/train-rpnn $(foreach s,$(wordlist 1,$*,$(RPNN_TRAINING_SETS)),--data $(s)) --loss $(RPNN_LOSS) --epochs $$epochs --cosine-epochs $$epochs --seed 1 --quiet -o $(@D)
+$(RPNN_SIZE_STUDY)/%/heldout.json: $(RPNN_SIZE_STUDY)/%/weights.safetensors $(RPNN_HELDOUT)/manifest.json | build
+	$(BIN)/eval-rpnn --data $(RPNN_HELDOUT) --model $(<D) --json $@ --quiet > $(@D)/heldout.md
+## rpnn-size-study -- the held-out error of m34 trained on 40, 80, 160 and 320 volumes for the same number of steps
+rpnn-size-study: $(foreach n,$(RPNN_SIZE_PARTS),$(RPNN_SIZE_STUDY)/parts-$(n)/heldout.json)
+	@for n in $(RPNN_SIZE_PARTS); do printf 'parts %s\t' $$n; tail -1 $(RPNN_SIZE_STUDY)/parts-$$n/heldout.md; done

@@ -199,6 +199,56 @@ fn a_small_memory_budget_trains_window_by_window() {
     assert!(weights(&a) == weights(&b), "windowed training is not reproducible");
 }
 
+/// `--order voxels`: a batch's samples are gathered with one stencil fill per voxel, and every row
+/// is still the stencil query-stencils' box source gives for its (voxel, channel), whatever the
+/// order; the run with that order is reproducible and records it, and a resume cannot change it.
+#[test]
+fn voxel_order_gathers_the_same_stencils_and_is_kept_on_resume() {
+    use printvol::rpnn::INPUTS;
+    use printvol::rpnn::dataset::{Dataset, SourceCache, StencilInput};
+    let data = Dataset::load(&[set().to_path_buf()], None, &StencilInput::Box, &mut |_, _| {}).unwrap();
+    let full: Vec<f32> = (0..data.volumes.len()).flat_map(|v| data.volume_stencils(v).unwrap()).collect();
+    let mut cache = SourceCache::new(&data, usize::MAX);
+    cache.hold(&(0..data.volumes.len()).collect::<Vec<_>>()).unwrap();
+    let n = data.voxels() as u32;
+    // Runs of one voxel (its channels in any order, some repeated), then single samples.
+    let mut samples: Vec<u32> = Vec::new();
+    for v in (0..n).rev() {
+        samples.extend([3 * v + 2, 3 * v, 3 * v + 2]);
+    }
+    samples.extend((0..3 * n).step_by(4));
+    let mut x = vec![f32::NAN; samples.len() * INPUTS];
+    cache.gather(&samples, &mut x);
+    for (row, &sample) in x.chunks_exact(INPUTS).zip(&samples) {
+        let at = sample as usize * INPUTS;
+        assert!(row == &full[at..at + INPUTS], "sample {sample}: gathered row differs from the voxel's stencil");
+    }
+
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |out: &Path, epochs: &str| {
+        let args = ["--data", s(set()), "--order", "voxels", "--epochs", epochs, "--batch-size", "8", "--seed", "4"];
+        run_ok(EXE, &[&args[..], &["--quiet", "-o", s(out)]].concat());
+    };
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    run(&a, "2");
+    run(&b, "2");
+    let weights = |m: &Path| std::fs::read(m.join(rpnn::WEIGHTS_FILE)).unwrap();
+    assert!(weights(&a) == weights(&b), "training in voxel order is not reproducible");
+    let samples_order = tmp.path().join("samples");
+    run_ok(
+        EXE,
+        &["--data", s(set()), "--epochs", "2", "--batch-size", "8", "--seed", "4", "--quiet", "-o", s(&samples_order)],
+    );
+    assert!(weights(&a) != weights(&samples_order), "the order should change the weights");
+    assert_eq!(log_lines(&a)[0]["options"]["order"], "voxels", "{}", log_lines(&a)[0]);
+    assert_fails_cleanly(
+        EXE,
+        &["--data", s(set()), "--resume", s(&a), "--epochs", "3", "--order", "samples"],
+        "options.order",
+        None,
+    );
+}
+
 /// `--resume` (issue 11 item 2): 2 epochs then 2 more give bit for bit the weights, optimiser
 /// state and best model of 4 epochs in one run, with the cosine schedule and the sRGB loss; a
 /// resume on other data, with other settings or of a folder that is no training run is refused.

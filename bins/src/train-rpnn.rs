@@ -10,8 +10,8 @@ use printvol::rpnn::checkpoint::{
 };
 use printvol::rpnn::dataset::{Dataset, StencilInput, VolumeSamples};
 use printvol::rpnn::train::{
-    BATCH_SIZE, EVAL_VOXELS, EpochReport, LEARNING_RATE, Loss, MEMORY_BUDGET, Observer, Progress, Resume, Schedule,
-    TrainOptions, train,
+    BATCH_SIZE, EVAL_VOXELS, EpochReport, LEARNING_RATE, Loss, MEMORY_BUDGET, Observer, Progress, Resume, SampleOrder,
+    Schedule, TrainOptions, train,
 };
 use printvol::rpnn::{self, M34, ModelConfig};
 use printvol::stencil::VALUES_PER_VOXEL;
@@ -82,6 +82,11 @@ struct Args {
     /// Training voxels evaluated exactly after every epoch, at most [default: 16384].
     #[arg(long, value_name = "N")]
     eval_voxels: Option<usize>,
+    /// Order of an epoch's samples: samples (every (voxel, channel) shuffled on its own, the
+    /// reference's) or voxels (voxels shuffled, a voxel's three channels together: its stencils
+    /// are filled once for the three) [default: samples].
+    #[arg(long, value_parser = ["samples", "voxels"], value_name = "samples|voxels")]
+    order: Option<String>,
     /// Stencils to train on: box (Config A), gauss (Config B) or repnet (Config C).
     #[arg(long, default_value = "box", value_parser = ["box", "gauss", "repnet"], value_name = "box|gauss|repnet")]
     source: String,
@@ -122,6 +127,7 @@ const FLAGS: &[(&str, &str)] = &[
     ("time budget", "--time-budget"),
     ("memory budget", "--memory-budget-mib"),
     ("evaluation voxels", "--eval-voxels"),
+    ("sample order", "--order"),
     ("stencil source", "--source"),
     ("representation networks", "--repnet-models"),
     ("training sets", "--data"),
@@ -155,6 +161,7 @@ fn requested_options(args: &Args) -> Result<TrainOptions> {
         seed: args.seed.unwrap_or(0),
         memory_budget: args.memory_budget_mib.map_or(MEMORY_BUDGET, |m| m.saturating_mul(1 << 20)),
         eval_voxels: args.eval_voxels.unwrap_or(EVAL_VOXELS),
+        order: SampleOrder::parse(args.order.as_deref().unwrap_or("samples"))?,
     })
 }
 
@@ -173,6 +180,7 @@ fn given_settings(args: &Args) -> Vec<&'static str> {
     add(args.seed.is_some(), "seed");
     add(args.memory_budget_mib.is_some(), "memory_budget");
     add(args.eval_voxels.is_some(), "eval_voxels");
+    add(args.order.is_some(), "order");
     given
 }
 

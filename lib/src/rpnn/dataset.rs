@@ -410,14 +410,24 @@ impl<'a> SourceCache<'a> {
     }
 
     /// Fills `x` (samples × [`INPUTS`]) with the inputs of `samples`, whose volumes are held.
+    /// Consecutive samples of one voxel share one fill of its stencils.
     pub fn gather(&self, samples: &[u32], x: &mut [f32]) {
         let data = self.data;
-        x[..samples.len() * INPUTS].par_chunks_mut(INPUTS).zip(samples.par_iter()).for_each_init(
+        let mut runs: Vec<(&[u32], &mut [f32])> = Vec::new();
+        let mut rows = &mut x[..samples.len() * INPUTS];
+        for run in samples.chunk_by(|a, b| a / CHANNELS as u32 == b / CHANNELS as u32) {
+            let (these, rest) = std::mem::take(&mut rows).split_at_mut(run.len() * INPUTS);
+            runs.push((run, these));
+            rows = rest;
+        }
+        runs.into_par_iter().for_each_init(
             || vec![0f32; VALUES_PER_VOXEL],
-            |stencil, (row, &s)| {
-                let (voxel, channel) = (s as usize / CHANNELS, s as usize % CHANNELS);
+            |stencil, (run, rows)| {
+                let voxel = run[0] as usize / CHANNELS;
                 self.get(data.voxel_volume[voxel] as usize).fill(data.positions[voxel], stencil);
-                row.copy_from_slice(&stencil[channel * INPUTS..][..INPUTS]);
+                for (row, &s) in rows.chunks_exact_mut(INPUTS).zip(run) {
+                    row.copy_from_slice(&stencil[(s as usize % CHANNELS) * INPUTS..][..INPUTS]);
+                }
             },
         );
     }

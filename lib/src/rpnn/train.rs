@@ -126,6 +126,29 @@ impl Schedule {
     }
 }
 
+/// How an epoch orders a window of volumes' samples before cutting it into batches.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SampleOrder {
+    /// Every (voxel, channel) sample shuffled on its own, as the reference did.
+    #[default]
+    Samples,
+    /// The voxels shuffled, each one's three channels consecutive: a voxel's stencils are filled
+    /// once for its three samples (the summed-area lookups are most of a fill, the channels' sums
+    /// little), so a batch of 2 000 holds about 667 voxels.
+    Voxels,
+}
+
+impl SampleOrder {
+    pub fn parse(name: &str) -> Result<SampleOrder> {
+        match name {
+            "samples" => Ok(SampleOrder::Samples),
+            "voxels" => Ok(SampleOrder::Voxels),
+            other => Err(Error::setting("sample order", format!("unknown order {other:?} (samples or voxels)"))),
+        }
+    }
+}
+
 /// Settings of a training run. All but `epochs` and `time_budget_s` must be equal for a run to
 /// resume another.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -143,6 +166,9 @@ pub struct TrainOptions {
     pub memory_budget: usize,
     /// Training voxels evaluated exactly after each epoch, at most.
     pub eval_voxels: usize,
+    /// Absent in checkpoints written before it existed, which used `Samples`.
+    #[serde(default)]
+    pub order: SampleOrder,
 }
 
 impl Default for TrainOptions {
@@ -157,6 +183,7 @@ impl Default for TrainOptions {
             seed: 0,
             memory_budget: MEMORY_BUDGET,
             eval_voxels: EVAL_VOXELS,
+            order: SampleOrder::Samples,
         }
     }
 }
@@ -196,7 +223,7 @@ impl TrainOptions {
 
     /// The settings in which `self` and `other` differ, other than the run's length.
     pub fn differences(&self, other: &TrainOptions) -> Vec<&'static str> {
-        let fields: [(&'static str, bool); 7] = [
+        let fields: [(&'static str, bool); 8] = [
             ("batch_size", self.batch_size == other.batch_size),
             ("learning_rate", self.learning_rate == other.learning_rate),
             ("schedule", self.schedule == other.schedule),
@@ -204,6 +231,7 @@ impl TrainOptions {
             ("seed", self.seed == other.seed),
             ("memory_budget", self.memory_budget == other.memory_budget),
             ("eval_voxels", self.eval_voxels == other.eval_voxels),
+            ("order", self.order == other.order),
         ];
         fields.into_iter().filter(|(_, same)| !same).map(|(name, _)| name).collect()
     }
@@ -358,14 +386,12 @@ pub fn train(
         let mut rates = [f64::NAN; 2];
         for (w, group) in groups.iter().enumerate() {
             cache.hold(group)?;
-            let mut order: Vec<u32> = group
-                .iter()
-                .flat_map(|&v| {
-                    let r = &data.volumes[v].voxels;
-                    (r.start * CHANNELS) as u32..(r.end * CHANNELS) as u32
-                })
-                .collect();
-            shuffle(&mut order, Pcg32::keyed(options.seed, [SHUFFLE_STREAM, epoch as u64, w as u64 + 1]));
+            let order = window_order(
+                data,
+                group,
+                options.order,
+                Pcg32::keyed(options.seed, [SHUFFLE_STREAM, epoch as u64, w as u64 + 1]),
+            );
             for chunk in order.chunks(batch) {
                 let b = chunk.len();
                 cache.gather(chunk, &mut x);
@@ -463,6 +489,24 @@ pub fn train(
         train_samples,
         validation_samples,
     })
+}
+
+/// The samples (3·voxel + channel) of a window's volumes in the order `order` asks for.
+fn window_order(data: &Dataset, group: &[usize], order: SampleOrder, rng: Pcg32) -> Vec<u32> {
+    let voxels = || group.iter().flat_map(|&v| data.volumes[v].voxels.clone());
+    match order {
+        SampleOrder::Samples => {
+            let mut samples: Vec<u32> =
+                voxels().flat_map(|i| (i * CHANNELS) as u32..((i + 1) * CHANNELS) as u32).collect();
+            shuffle(&mut samples, rng);
+            samples
+        }
+        SampleOrder::Voxels => {
+            let mut shuffled: Vec<u32> = voxels().map(|i| i as u32).collect();
+            shuffle(&mut shuffled, rng);
+            shuffled.iter().flat_map(|&i| i * CHANNELS as u32..(i + 1) * CHANNELS as u32).collect()
+        }
+    }
 }
 
 /// At most `count` training voxels, spread evenly over the training volumes' voxels.
