@@ -147,10 +147,6 @@ fn the_default_quality_on_the_generated_volumes() {
 
 const EXE: &str = env!("CARGO_BIN_EXE_query-stencils");
 
-fn s(p: &std::path::Path) -> &str {
-    p.to_str().unwrap()
-}
-
 /// The tool writes what the library computes, logs the pyramid's bytes per voxel, and its
 /// stencils are those of `--source gauss` on blur-pyramid's file within the bound.
 #[test]

@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::{assert_fails_cleanly, run_ok, run_tool};
+use common::{assert_fails_cleanly, run_ok, run_tool, s};
 use printvol::filters::pyramid::{Kernel, PyramidSettings, PyramidSidecar, PyramidSummary};
 use printvol::io::json::write_json;
 use printvol::io::npy::write_array;
@@ -24,10 +24,6 @@ use std::path::{Path, PathBuf};
 const COMPARE: &str = env!("CARGO_BIN_EXE_compare");
 const REPORT: &str = env!("CARGO_BIN_EXE_report");
 const N: usize = 200;
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 fn positions(seed: i32) -> Vec<i32> {
     (0..N as i32).flat_map(|i| [i / 20, seed + i % 20, 3]).collect()

@@ -236,3 +236,59 @@ fn bad_input_is_refused_by_name_and_leaves_nothing() {
     printvol::io::json::write_json(&broken_path, &broken).unwrap();
     run_with(&volume, &target, &broken_path, &[], "no solid white");
 }
+
+/// `--correct-by DIR` (docs/optimize.md §7): the second run aims at the target less the first
+/// run's network error (Monte Carlo less prediction of its optimised print), keeps the target and
+/// the naive print, and refuses a run judged at fewer voxels, one without Monte Carlo, and an
+/// output over the run it reads.
+#[test]
+fn a_run_is_corrected_by_an_earlier_runs_monte_carlo() {
+    let dir = tempfile::tempdir().unwrap();
+    let (volume, target, table) = (tiny_print(dir.path()), target_image(dir.path()), mixtures(dir.path()));
+    let model = model();
+    let optimise = |out: &Path, extra: &[&str]| -> Vec<String> {
+        let common = ["--volume", s(&volume), "--target", s(&target), "--model", &model, "--mixtures", s(&table)];
+        let settings = ["--iterations", "2", "--depth-mm", "0.2", "--quiet", "-o", s(out)];
+        common.iter().chain(&settings).chain(extra).map(|a| a.to_string()).collect()
+    };
+    fn refs(v: &[String]) -> Vec<&str> {
+        v.iter().map(String::as_str).collect()
+    }
+    let first = dir.path().join("first");
+    run_ok(OPTIMIZE, &refs(&optimise(&first, &[])));
+    let mc = first.join("optimized_mc.npy");
+    let print = first.join("optimized_discrete_volume.gz");
+    let judged = first.join("judged_positions.npy");
+    run_ok(RENDER, &["--volume", s(&print), "--positions", s(&judged), "--spp", "16", "--quiet", "-o", s(&mc)]);
+    let second = dir.path().join("second");
+    run_ok(OPTIMIZE, &refs(&optimise(&second, &["--correct-by", s(&first)])));
+    let read = |d: &Path, name: &str| read_array::<f32>(&d.join(name)).unwrap().data;
+    let (t, m, p) =
+        (read(&first, "target.npy"), read(&first, "optimized_mc.npy"), read(&first, "predicted_optimized.npy"));
+    assert_eq!(read(&second, "target.npy"), t);
+    assert_eq!(read(&first, "aim.npy"), t, "an uncorrected run aims at the target");
+    let aim = read(&second, "aim.npy");
+    for i in 0..t.len() {
+        let expected = (t[i] as f64 - (m[i] - p[i]) as f64).clamp(0.0, 1.0);
+        assert!((aim[i] as f64 - expected).abs() < 1e-6, "value {i}: aim {} for {expected}", aim[i]);
+    }
+    assert!(aim != t, "the correction changed nothing");
+    let naive = |d: &Path| Volume::load(&d.join("naive_discrete_volume.gz")).unwrap().labels;
+    assert!(naive(&first) == naive(&second), "the naive print is the target's, not the aim's");
+    let summary: Summary = printvol::io::json::read_json(&second.join("optimize.json")).unwrap();
+    assert_eq!(summary.corrected_by.as_deref(), Some(first.as_path()));
+
+    // Refusals, each leaving no output.
+    let third = dir.path().join("third");
+    let strided = dir.path().join("strided");
+    run_ok(OPTIMIZE, &refs(&optimise(&strided, &["--judge-stride", "2"])));
+    std::fs::copy(&mc, strided.join("optimized_mc.npy")).unwrap();
+    let by_strided = optimise(&third, &["--correct-by", s(&strided)]);
+    assert_fails_cleanly(OPTIMIZE, &refs(&by_strided), "--judge-stride 1", Some(&third));
+    std::fs::remove_file(&mc).unwrap();
+    let without_mc = optimise(&third, &["--correct-by", s(&first)]);
+    assert_fails_cleanly(OPTIMIZE, &refs(&without_mc), "optimized_mc.npy", Some(&third));
+    let over_itself = optimise(&second, &["--correct-by", s(&second)]);
+    assert_fails_cleanly(OPTIMIZE, &refs(&over_itself), "refusing to overwrite an input", None);
+    assert!(second.join("aim.npy").exists());
+}

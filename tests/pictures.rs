@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{assert_fails_cleanly, run_ok};
+use common::{assert_fails_cleanly, run_ok, s};
 use printvol::io::npy::write_array;
 use printvol::io::png::{Rgb8, read_png, write_png};
 use printvol::materials::{AIR, BLACK, CYAN, MAGENTA, TRANSPARENT, WHITE, YELLOW};
@@ -17,10 +17,6 @@ use std::path::Path;
 
 const EXE: &str = env!("CARGO_BIN_EXE_picture");
 const GREY: [u8; 3] = [128, 128, 128];
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// Runs `picture` and reads back the PNG it wrote.
 fn picture(args: &[&str], output: &Path) -> Rgb8 {

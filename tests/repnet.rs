@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{assert_fails_cleanly, golden_dir, repo_root, run_ok, run_tool, update_golden};
+use common::{assert_fails_cleanly, golden_dir, repo_root, run_ok, run_tool, s, update_golden};
 use printvol::io::npy::{read_array, write_array};
 use printvol::io::png::{Rgb8, write_png};
 use serde_json::Value;
@@ -13,10 +13,6 @@ const EXE: &str = env!("CARGO_BIN_EXE_train-repnet");
 
 fn config_path(name: &str) -> PathBuf {
     repo_root().join("data/configs/repnet").join(name)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// A small network that learns a 16 × 16 image in a second.

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{assert_fails_cleanly, repo_root, run_ok};
+use common::{assert_fails_cleanly, repo_root, run_ok, s};
 use printvol::io::npy;
 use printvol::materials::Materials;
 use printvol::rng::Pcg32;
@@ -14,10 +14,6 @@ use printvol::volume::{PRINTER_VOXEL_MM_XYZ, Volume};
 use std::path::Path;
 
 const EXE: &str = env!("CARGO_BIN_EXE_rpnn-predict");
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// Fixed random weights large enough that the ReLUs are active on every level: kernels
 /// uniform in ±0.08, biases uniform in [−0.02, 0.1).

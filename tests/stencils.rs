@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{assert_close, assert_fails_cleanly, golden_dir, run_ok, update_golden};
+use common::{assert_close, assert_fails_cleanly, golden_dir, run_ok, s, update_golden};
 use printvol::filters::pyramid::LEVELS;
 use printvol::io::npy;
 use printvol::materials::{AIR, CHANNELS, Materials};
@@ -189,10 +189,6 @@ fn write_inputs(dir: &Path, rng: &mut Pcg32, shape: [usize; 3]) -> (Volume, Vec<
     let flat: Vec<i32> = centres.iter().flat_map(|p| p.map(|v| v as i32)).collect();
     npy::write_array(&dir.join("p.npy"), &[centres.len(), 3], &flat).unwrap();
     (volume, centres)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 #[test]

@@ -4,7 +4,7 @@ mod common;
 // make-training-set, training lowers the loss, the written model loads and rpnn-predict runs on
 // it, --seed reproduces the weights exactly, and bad input fails cleanly with no output.
 
-use common::{assert_fails_cleanly, run_ok};
+use common::{assert_fails_cleanly, run_ok, s};
 use printvol::rpnn;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -25,10 +25,6 @@ fn set() -> &'static Path {
         dir
     })
     .path()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// Trains on the tiny set with small batches; returns the model folder.

@@ -31,10 +31,6 @@ fn refused(exe: &str, args: &[&str], needles: &[&str], output: &Path) {
     assert_fails_cleanly(exe, args, needles[0], Some(output));
 }
 
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
 /// A 6 × 6 × 6 volume of 0.1 mm voxels: white with a cyan voxel, air on the border.
 fn small_volume() -> Volume {
     let mut v = Volume::filled([6, 6, 6], printvol::materials::AIR, [0.1; 3]);

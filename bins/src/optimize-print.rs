@@ -7,7 +7,7 @@ use printvol::io::npy;
 use printvol::io::png::{Rgb8, read_rgb_png, write_png};
 use printvol::log::{Log, peak_rss_mib, run_tool_naming};
 use printvol::materials::{BLACK, Materials, WHITE};
-use printvol::optimize::report::{self as files, Iteration, Judged, Report, Summary};
+use printvol::optimize::report::{self as files, Iteration, Judged, Report, Summary, corrected_target};
 use printvol::optimize::{
     Layout, MixtureTable, Problem, Settings, discretize, face_pixels, media_relative, naive_fractions, optimize,
     target_appearance,
@@ -30,7 +30,7 @@ use std::time::Instant;
 ///
 ///   optimize-print --volume V --target T.png --model DIR --mixtures M.json -o DIR
 ///       writes DIR/ optimized_discrete_volume.gz naive_discrete_volume.gz positions.npy
-///       target.npy predicted_{relaxed,optimized,naive}.npy optimize.json (all or none)
+///       target.npy aim.npy predicted_{relaxed,optimized,naive}.npy optimize.json (all or none)
 ///   optimize-print report --dir DIR
 ///       reads DIR's optimized_mc.npy and naive_mc.npy (mc-render at DIR/positions.npy) and
 ///       writes DIR/report.json and DIR/optimize.png
@@ -72,6 +72,12 @@ struct Args {
     /// voxel for its noise not to dominate the ΔE2000.
     #[arg(long, default_value_t = 1, value_name = "S")]
     judge_stride: usize,
+    /// An earlier run of the same print, face and depth, judged by Monte Carlo at every voxel:
+    /// aim the prediction at the target less the network's error on that run's optimised print
+    /// (its Monte Carlo less its prediction), so that the new print's real appearance lands on
+    /// the target. The naive print and target.npy stay the target's own.
+    #[arg(long, value_name = "DIR")]
+    correct_by: Option<PathBuf>,
     /// The appearance model folder (m34, trained on box stencils).
     #[arg(long, value_name = "DIR")]
     model: Option<PathBuf>,
@@ -133,11 +139,15 @@ fn run(args: &Args) -> Result<()> {
     }
     let face = parse_face(&args.faces)?;
     // A rerun on a print of an earlier run must not replace the volume it reads.
-    let outputs: Vec<PathBuf> = [files::OPTIMIZED_VOLUME, files::NAIVE_VOLUME].iter().map(|f| output.join(f)).collect();
-    refuse_output_over_input(
-        &outputs.iter().map(PathBuf::as_path).collect::<Vec<_>>(),
-        &[volume_path.as_path(), target_path.as_path(), mixtures_path.as_path()],
-    )?;
+    // Nor the earlier run that corrects it.
+    let outputs: Vec<PathBuf> = [files::OPTIMIZED_VOLUME, files::NAIVE_VOLUME, files::PREDICTED_OPTIMIZED]
+        .iter()
+        .map(|f| output.join(f))
+        .collect();
+    let correction = args.correct_by.as_ref().map(|dir| dir.join(files::PREDICTED_OPTIMIZED));
+    let mut inputs = vec![volume_path.as_path(), target_path.as_path(), mixtures_path.as_path()];
+    inputs.extend(correction.as_deref());
+    refuse_output_over_input(&outputs.iter().map(PathBuf::as_path).collect::<Vec<_>>(), &inputs)?;
     let materials = Materials::load_or_default(args.materials.materials.as_deref())?;
     let volume = Volume::load_checked(volume_path, &materials)?;
     let image = read_rgb_png(target_path)?;
@@ -152,6 +162,10 @@ fn run(args: &Args) -> Result<()> {
     let solid = |ink| table.solid(ink).expect("a loaded table has solid black and white").appearance;
     let (black, white) = (solid(BLACK), solid(WHITE));
     let target = media_relative(&target_appearance(&image, &layout), black, white);
+    let aim = match &args.correct_by {
+        Some(dir) => corrected_target(dir, &layout.positions, volume.shape, &target)?,
+        None => target.clone(),
+    };
     let (model, config) = printvol::rpnn::load_model(model_dir)?;
     if !config.trained {
         return Err(Error::format(model_dir, "the model is untrained: its gradient would mean nothing"));
@@ -160,8 +174,8 @@ fn run(args: &Args) -> Result<()> {
         "start",
         json!({"volume": volume_path, "face": face.name(), "positions": layout.positions.len(), "variables": layout.variables.len(), "depth_mm": args.depth_mm}),
     );
-    let problem = Problem::new(&volume, &materials, &model, &layout, target);
-    let naive = naive_fractions(&layout, problem.target(), &table);
+    let problem = Problem::new(&volume, &materials, &model, &layout, aim);
+    let naive = naive_fractions(&layout, &target, &table);
     let naive_volume = discretize(&volume, &layout, &naive);
 
     let progress = log.progress(args.iterations as u64 + 1, "optimising");
@@ -200,8 +214,10 @@ fn run(args: &Args) -> Result<()> {
     let judged_index: Vec<i32> = judged.iter().map(|&i| i as i32).collect();
     npy::write_array(&at(files::JUDGED), &[judged.len()], &judged_index)?;
     let n = layout.positions.len();
-    let target32: Vec<f32> = problem.target().iter().flatten().map(|&v| v as f32).collect();
+    let target32: Vec<f32> = target.iter().flatten().map(|&v| v as f32).collect();
     npy::write_array(&at(files::TARGET), &[n, 3], &target32)?;
+    let aim32: Vec<f32> = problem.target().iter().flatten().map(|&v| v as f32).collect();
+    npy::write_array(&at(files::AIM), &[n, 3], &aim32)?;
     for (name, e) in [
         (files::PREDICTED_RELAXED, &relaxed),
         (files::PREDICTED_OPTIMIZED, &predicted_optimized),
@@ -234,6 +250,7 @@ fn run(args: &Args) -> Result<()> {
         history,
         seconds: started.elapsed().as_secs_f64(),
         peak_rss_mib: peak_rss_mib(),
+        corrected_by: args.correct_by.clone(),
     };
     printvol::io::json::write_json(&at(files::SUMMARY), &summary)?;
     folder.commit()?;
@@ -265,14 +282,7 @@ fn report(dir: &Path, quiet: bool) -> Result<()> {
                 .ok_or_else(|| Error::format(&judged_path, format!("row {i} is not one of the {n} positions")))
         })
         .collect::<Result<_>>()?;
-    let rgb = |name: &str, rows: usize| -> Result<Vec<f32>> {
-        let path = dir.join(name);
-        let data = npy::read_array_shaped::<f32>(&path, &[Some(rows), Some(3)])?.data;
-        match data.iter().position(|v| !v.is_finite()) {
-            Some(i) => Err(Error::format(&path, format!("non-finite value at row {}", i / 3))),
-            None => Ok(data),
-        }
-    };
+    let rgb = |name: &str, rows: usize| files::read_rgb(&dir.join(name), rows);
     let at_judged =
         |all: Vec<f32>| -> Vec<f32> { judged.iter().flat_map(|&i| all[3 * i..3 * i + 3].to_vec()).collect() };
     let target = at_judged(rgb(files::TARGET, n)?);

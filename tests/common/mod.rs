@@ -21,6 +21,11 @@ pub fn update_golden() -> bool {
     std::env::var("UPDATE_GOLDEN").is_ok_and(|v| v == "1")
 }
 
+/// A path as a tool's argument (the tests' paths are UTF-8).
+pub fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
 /// Runs a tool of this package with `args`, returning its output (never panics on failure).
 pub fn run_tool(exe: &str, args: &[&str]) -> Output {
     Command::new(exe).args(args).output().unwrap_or_else(|e| panic!("cannot start {exe}: {e}"))

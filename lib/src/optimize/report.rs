@@ -1,8 +1,12 @@
 //! The files of an optimisation folder (`optimize-print -o DIR`), and the judgement of its two
 //! prints by Monte Carlo (`optimize-print report`).
 
+use crate::io::npy;
 use crate::metrics::color::{delta_e2000, linear_rgb_to_lab};
+use crate::surface::Positions;
+use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
+use std::path::Path;
 
 /// The print as optimised and as the naive baseline makes it.
 pub const OPTIMIZED_VOLUME: &str = "optimized_discrete_volume.gz";
@@ -11,6 +15,9 @@ pub const NAIVE_VOLUME: &str = "naive_discrete_volume.gz";
 pub const POSITIONS: &str = "positions.npy";
 /// (N, 3) float32 linear RGB in the order of the positions: the target after the media mapping.
 pub const TARGET: &str = "target.npy";
+/// (N, 3) float32 linear RGB: what the descent aimed the prediction at, the target itself or,
+/// with `--correct-by`, the target corrected by an earlier run's Monte Carlo ([`corrected_target`]).
+pub const AIM: &str = "aim.npy";
 /// (N, 3) float32 predictions (box stencils, m34): the relaxed optimum, and the two prints.
 pub const PREDICTED_RELAXED: &str = "predicted_relaxed.npy";
 pub const PREDICTED_OPTIMIZED: &str = "predicted_optimized.npy";
@@ -73,6 +80,58 @@ pub struct Summary {
     pub history: Vec<Iteration>,
     pub seconds: f64,
     pub peak_rss_mib: Option<f64>,
+    /// The earlier run whose Monte Carlo corrected the aim ([`corrected_target`]); then the
+    /// predicted ΔE2000s above are against the corrected aim, `target.npy` is the target itself.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub corrected_by: Option<std::path::PathBuf>,
+}
+
+/// `path`: (rows, 3) float32 linear RGB, every value finite.
+pub fn read_rgb(path: &Path, rows: usize) -> Result<Vec<f32>> {
+    let data = npy::read_array_shaped::<f32>(path, &[Some(rows), Some(3)])?.data;
+    match data.iter().position(|v| !v.is_finite()) {
+        Some(i) => Err(Error::format(path, format!("non-finite value at row {}", i / 3))),
+        None => Ok(data),
+    }
+}
+
+/// The aim of a run corrected by Monte Carlo (`optimize-print --correct-by DIR`): at every
+/// position, `target` less the network's error on DIR's optimised print, its Monte Carlo
+/// appearance less its prediction, clamped to [0, 1]. Where the network's error is a smooth
+/// function of the print (it is mostly a bias, paler or darker by region), aiming the prediction
+/// there puts the print's real appearance on the target: one step of Sumin et al. 2019's Monte
+/// Carlo in the loop, at the cost of one render. DIR must be a run over the same `positions`
+/// (z, y, x within `shape`), judged at every one of them.
+pub fn corrected_target(
+    dir: &Path,
+    positions: &[[usize; 3]],
+    shape: [usize; 3],
+    target: &[[f64; 3]],
+) -> Result<Vec<[f64; 3]>> {
+    let summary_path = dir.join(SUMMARY);
+    let summary: Summary = crate::io::json::read_json(&summary_path)?;
+    let n = positions.len();
+    if summary.judged != summary.positions || summary.positions != n {
+        return Err(Error::format(
+            &summary_path,
+            format!(
+                "judged {} of its {} positions, and this run has {n}: a correction needs Monte Carlo at every \
+                 position of a run on the same face (--judge-stride 1)",
+                summary.judged, summary.positions
+            ),
+        ));
+    }
+    let positions_path = dir.join(POSITIONS);
+    if Positions::read(&positions_path, Some(shape))?.indices() != positions {
+        return Err(Error::format(&positions_path, "its positions are not this run's: another volume, face or depth"));
+    }
+    let predicted = read_rgb(&dir.join(PREDICTED_OPTIMIZED), n)?;
+    let mc = read_rgb(&dir.join(MC_OPTIMIZED), n)?;
+    Ok(target
+        .iter()
+        .enumerate()
+        .map(|(i, t)| std::array::from_fn(|c| (t[c] - (mc[3 * i + c] - predicted[3 * i + c]) as f64).clamp(0.0, 1.0)))
+        .collect())
 }
 
 /// Mean and 95th percentile of a per-voxel ΔE2000.
