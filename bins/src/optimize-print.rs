@@ -214,10 +214,10 @@ fn run(args: &Args) -> Result<()> {
     let judged_index: Vec<i32> = judged.iter().map(|&i| i as i32).collect();
     npy::write_array(&at(files::JUDGED), &[judged.len()], &judged_index)?;
     let n = layout.positions.len();
-    let target32: Vec<f32> = target.iter().flatten().map(|&v| v as f32).collect();
-    npy::write_array(&at(files::TARGET), &[n, 3], &target32)?;
-    let aim32: Vec<f32> = problem.target().iter().flatten().map(|&v| v as f32).collect();
-    npy::write_array(&at(files::AIM), &[n, 3], &aim32)?;
+    for (name, rgb) in [(files::TARGET, &target[..]), (files::AIM, problem.target())] {
+        let values: Vec<f32> = rgb.iter().flatten().map(|&v| v as f32).collect();
+        npy::write_array(&at(name), &[n, 3], &values)?;
+    }
     for (name, e) in [
         (files::PREDICTED_RELAXED, &relaxed),
         (files::PREDICTED_OPTIMIZED, &predicted_optimized),
