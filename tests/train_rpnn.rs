@@ -485,3 +485,44 @@ fn eval_rpnn_matches_the_pipeline_path() {
     let pooled = (pooled_sq / pooled_n as f64).sqrt();
     assert!((report["pooled"]["rmse"].as_f64().unwrap() - pooled).abs() <= 1e-5 * pooled.max(1e-3), "pooled");
 }
+
+/// --heldout scores every epoch's weights on another set: the last epoch's score is eval-rpnn's
+/// on the checkpoint (the weights after that epoch), the weights are those of a run without it,
+/// and a held-out folder that is also trained on is refused.
+#[test]
+fn heldout_sets_are_scored_every_epoch_and_change_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let t = tmp.path();
+    let heldout = t.join("heldout");
+    run_ok(
+        MAKE_SET,
+        &["--count", "2", "--seed", "7", "--samples-per-volume", "8", "--spp", "8", "--quiet", "-o", s(&heldout)],
+    );
+    let common = ["--data", s(set()), "--epochs", "2", "--batch-size", "8", "--seed", "5", "--quiet"];
+    let with = t.join("with");
+    run_ok(EXE, &[&common[..], &["--heldout", s(&heldout), "-o", s(&with)]].concat());
+    let without = train(&t.join("without"), "5", "2");
+    let weights = |m: &Path| std::fs::read(m.join("checkpoint/weights.safetensors")).unwrap();
+    assert!(weights(&with) == weights(&without), "--heldout changed the weights");
+    let lines = log_lines(&with);
+    let epochs: Vec<&Value> = lines.iter().filter(|l| l["event"] == "epoch").collect();
+    assert_eq!(epochs.len(), 2);
+    for e in &epochs {
+        assert!(e["heldout_e_true"].as_f64().is_some_and(f64::is_finite), "{e}");
+        assert_eq!(e["heldout"]["values"], 2 * 8 * 3);
+    }
+    let report_path = t.join("eval.json");
+    run_ok(
+        env!("CARGO_BIN_EXE_eval-rpnn"),
+        &["--data", s(&heldout), "--model", s(&with.join("checkpoint")), "--json", s(&report_path), "--quiet"],
+    );
+    let report: Value = serde_json::from_str(&std::fs::read_to_string(&report_path).unwrap()).unwrap();
+    assert_eq!(epochs[1]["heldout"], report["pooled"], "the last epoch's held-out score is eval-rpnn's");
+    let out = t.join("refused");
+    assert_fails_cleanly(
+        EXE,
+        &["--data", s(set()), "--heldout", s(set()), "--epochs", "1", "-o", s(&out)],
+        "a held-out set must not be trained on",
+        Some(&out),
+    );
+}

@@ -3,16 +3,15 @@
 
 use clap::Parser;
 use printvol::io::json::write_json;
-use printvol::io::npy::read_array_shaped;
 use printvol::log::{Log, run_tool_naming};
 use printvol::materials::CHANNELS;
-use printvol::rpnn::dataset::{Dataset, Errors, SourceCache, StencilInput};
+use printvol::rpnn::dataset::{Dataset, SourceCache, StencilInput};
 use printvol::rpnn::train::MEMORY_BUDGET;
 use printvol::rpnn::{self, Precision};
-use printvol::{Error, Result};
+use printvol::Result;
 use printvol_bins::{QuietArg, SetMaterialsArg};
 use serde_json::{Value, json};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Evaluates an appearance model (rpnn-predict's model folder) on every volume of the given
 /// make-training-set folders, e.g. a set made with another seed, whose volumes no model saw:
@@ -51,25 +50,6 @@ struct Args {
     quiet: QuietArg,
 }
 
-/// The errors of one group (a volume, or all pooled) against the ground truth (RMSE linear and
-/// sRGB, ΔE2000, through `metrics`), and the ground truth's own noise.
-fn group_errors(name: &Path, truth: Vec<f32>, prediction: Vec<f32>, stderr: Option<&[f32]>) -> Result<Value> {
-    let values = truth.len();
-    let errors = Errors::of(name, truth, prediction)?;
-    let rmse = errors.rmse;
-    // Mean of stderr² over the values that have one: the ground truth's noise, independent of
-    // the prediction's error, so e_true² = RMSE² − noise².
-    let noise = stderr.map(|e| (e.iter().map(|&e| e as f64 * e as f64).sum::<f64>() / e.len().max(1) as f64).sqrt());
-    Ok(json!({
-        "values": values,
-        "rmse": rmse,
-        "rmse_srgb": errors.rmse_srgb,
-        "de2000_mean": errors.de2000_mean,
-        "ground_truth_noise_rmse": noise,
-        "e_true": noise.map(|n| (rmse * rmse - n * n).max(0.0).sqrt()),
-    }))
-}
-
 /// The library settings this tool's flags set, for its error messages.
 const FLAGS: &[(&str, &str)] = &[
     ("stencil source", "--source"),
@@ -96,38 +76,23 @@ fn run(args: &Args) -> Result<()> {
     })?;
     bar.finish_and_clear();
     let start = std::time::Instant::now();
-    let mut sources = SourceCache::new(&data, MEMORY_BUDGET);
-    let (mut all_truth, mut all_prediction, mut all_stderr) = (Vec::new(), Vec::new(), Some(Vec::new()));
-    let mut volumes = Vec::new();
-    for v in &data.volumes {
-        let k = v.voxels.len();
-        let prediction = sources.predict(pass.as_ref(), &v.voxels.clone().collect::<Vec<_>>())?;
-        let truth = data.targets[v.voxels.start * CHANNELS..v.voxels.end * CHANNELS].to_vec();
-        let stderr = match &v.stderr {
-            Some(path) => Some(read_array_shaped::<f32>(path, &[Some(k), Some(CHANNELS)])?.data),
-            None => None,
-        };
-        let name = v.set.join(&v.id);
-        let mut row = group_errors(&name, truth.clone(), prediction.clone(), stderr.as_deref())?;
-        all_truth.extend(truth);
-        all_prediction.extend(prediction);
-        // The pooled noise only where every volume has its standard errors.
-        all_stderr = all_stderr.zip(stderr).map(|(mut all, e)| {
-            all.extend(e);
-            all
-        });
-        row["set"] = json!(v.set);
-        row["id"] = json!(v.id);
-        row["voxels"] = json!(k);
-        volumes.push(row);
-    }
-    if volumes.is_empty() {
-        return Err(Error::invalid("the training sets hold no volumes"));
-    }
+    let scores = SourceCache::new(&data, MEMORY_BUDGET).score(pass.as_ref())?;
+    let volumes: Vec<Value> = data
+        .volumes
+        .iter()
+        .zip(&scores.volumes)
+        .map(|(v, score)| {
+            let mut row = serde_json::to_value(score).expect("serialisable");
+            row["set"] = json!(v.set);
+            row["id"] = json!(v.id);
+            row["voxels"] = json!(v.voxels.len());
+            row
+        })
+        .collect();
     let report = json!({
         "tool": "eval-rpnn", "model": args.model, "model_name": config.name, "precision": precision.name(), "sets": args.data,
         "stencil_source": input.describe(),
-        "pooled": group_errors(Path::new("all volumes"), all_truth, all_prediction, all_stderr.as_deref())?,
+        "pooled": scores.pooled,
         "volumes": volumes,
         "predict_seconds": start.elapsed().as_secs_f64(),
     });

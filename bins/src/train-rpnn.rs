@@ -8,7 +8,7 @@ use printvol::nn::adam::Adam;
 use printvol::rpnn::checkpoint::{
     CHECKPOINT_DIR, CheckpointState, DataIdentity, STATE_FILE, load_checkpoint, save_checkpoint,
 };
-use printvol::rpnn::dataset::{Dataset, StencilInput, VolumeSamples};
+use printvol::rpnn::dataset::{Dataset, SourceCache, StencilInput, VolumeSamples};
 use printvol::rpnn::train::{
     BATCH_SIZE, EVAL_VOXELS, EpochReport, LEARNING_RATE, Loss, MEMORY_BUDGET, Observer, Progress, Resume, SampleOrder,
     Schedule, TrainOptions, train,
@@ -40,7 +40,10 @@ use std::path::{Path, PathBuf};
 /// RMSEs), MODEL_DIR/checkpoint/ (the weights after the latest epoch, Adam's state and the run's
 /// settings: `--resume MODEL_DIR` continues from it to the same weights one run would give) and
 /// MODEL_DIR/log.jsonl (one JSON object per line: start, one per epoch with the training and
-/// validation RMSE and ΔE2000, done; appended to on resume).
+/// validation RMSE and ΔE2000, done; appended to on resume). With --heldout, every epoch's
+/// weights are also scored on those sets' volumes (`heldout`, `heldout_e_true`,
+/// `heldout_de2000` in the epoch's line): the learning curve against a ground truth that no
+/// training step saw, with its Monte Carlo noise taken out.
 #[derive(Parser)]
 #[command(name = "train-rpnn", version, verbatim_doc_comment)]
 struct Args {
@@ -102,6 +105,11 @@ struct Args {
     resume: Option<PathBuf>,
     #[command(flatten)]
     materials: SetMaterialsArg,
+    /// Score every epoch's weights on the volumes of these make-training-set folders too (repeat
+    /// for several), e.g. `make rpnn-heldout`'s, against their own ground truth. Logged only: it
+    /// changes nothing in training, so a resumed run may add, change or drop it.
+    #[arg(long, value_name = "DIR")]
+    heldout: Vec<PathBuf>,
     /// Model name in config.json (default: the output folder's name).
     #[arg(long)]
     name: Option<String>,
@@ -116,6 +124,9 @@ struct Args {
 const DEFAULT_EPOCHS: usize = 10;
 const DEFAULT_VALIDATION_FRACTION: f64 = 0.1;
 const DEFAULT_MIN_LEARNING_RATE: f64 = 1e-5;
+/// Bytes of the held-out sets' stencil sources held between epochs (24 volumes of
+/// `make rpnn-heldout` hold about 120 MB); a larger set is scored window by window.
+const HELDOUT_BUDGET: usize = 512 << 20;
 
 /// The library settings this tool's flags set, for its error messages.
 const FLAGS: &[(&str, &str)] = &[
@@ -132,6 +143,7 @@ const FLAGS: &[(&str, &str)] = &[
     ("representation networks", "--repnet-models"),
     ("training sets", "--data"),
     ("validation fraction", "--validation-fraction"),
+    ("held-out sets", "--heldout"),
 ];
 
 fn main() -> std::process::ExitCode {
@@ -284,6 +296,7 @@ fn run_into(args: &Args, created: &mut Option<PathBuf>) -> Result<()> {
     })?;
     bar.finish_and_clear();
     data.split(validation_fraction)?;
+    let heldout = load_heldout(args, &input)?;
     let identity = DataIdentity {
         sets: args.data.clone(),
         stencil_source: input.describe(),
@@ -348,7 +361,9 @@ fn run_into(args: &Args, created: &mut Option<PathBuf>) -> Result<()> {
         .open(&log_path)
         .map_err(|e| Error::io(&log_path, e))?;
     let init = args.init.clone();
+    let heldout_json = heldout.as_ref().map(|h| json!({"sets": args.heldout, "volumes": h.volumes.len(), "voxels": h.voxels()}));
     let mut observer = Epochs {
+        heldout: heldout.as_ref().map(|h| SourceCache::new(h, HELDOUT_BUDGET)),
         log: &log,
         log_file: std::io::BufWriter::new(file),
         log_path: log_path.clone(),
@@ -365,7 +380,7 @@ fn run_into(args: &Args, created: &mut Option<PathBuf>) -> Result<()> {
     };
     let start = json!({"event": "start", "options": options, "validation_fraction": validation_fraction,
                        "init": init, "resumed_from_epoch": resume.as_ref().map(|r| r.progress.epochs_done),
-                       "parameters": model.parameter_count(), "data": data_json,
+                       "parameters": model.parameter_count(), "data": data_json, "heldout": heldout_json,
                        "threads": rayon::current_num_threads(), "machine": this_machine()});
     observer.write(&start)?;
     log.event("start", start);
@@ -388,6 +403,21 @@ fn run_into(args: &Args, created: &mut Option<PathBuf>) -> Result<()> {
     observer.write(&done)?;
     log.event("done", done);
     Ok(())
+}
+
+/// The --heldout sets, read like the training sets (same stencils and materials). A folder that is
+/// also a --data folder is refused: its volumes would not be held out.
+fn load_heldout(args: &Args, input: &StencilInput) -> Result<Option<Dataset>> {
+    if args.heldout.is_empty() {
+        return Ok(None);
+    }
+    let canonical = |d: &Path| std::fs::canonicalize(d).unwrap_or_else(|_| d.to_path_buf());
+    for h in &args.heldout {
+        if args.data.iter().any(|d| canonical(d) == canonical(h)) {
+            return Err(Error::format(h, "is a --data folder too: a held-out set must not be trained on"));
+        }
+    }
+    Ok(Some(Dataset::load(&args.heldout, args.materials.materials.as_deref(), input, &mut |_, _| {})?))
 }
 
 /// The config of the trained model, before the run's results are added.
@@ -424,6 +454,8 @@ struct Epochs<'a> {
     config: ModelConfig,
     /// The checkpoint's state, its progress updated after every epoch.
     state: CheckpointState,
+    /// The --heldout sets' stencil sources, kept between epochs.
+    heldout: Option<SourceCache<'a>>,
 }
 
 impl Epochs<'_> {
@@ -471,6 +503,14 @@ impl Observer for Epochs<'_> {
         save_checkpoint(&self.output, model, &self.config_of(report, true), adam, &self.state)?;
         let mut line = serde_json::to_value(report).expect("serialisable");
         line["event"] = json!("epoch");
+        if let Some(cache) = &mut self.heldout {
+            let start = std::time::Instant::now();
+            let score = cache.score(model)?.pooled;
+            line["heldout"] = json!(score);
+            line["heldout_e_true"] = json!(score.e_true);
+            line["heldout_de2000"] = json!(score.de2000_mean);
+            line["heldout_seconds"] = json!(start.elapsed().as_secs_f64());
+        }
         self.write(&line)?;
         self.log.event("epoch", line);
         Ok(())

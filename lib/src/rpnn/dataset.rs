@@ -503,6 +503,76 @@ impl Errors {
     }
 }
 
+/// A model's errors on a group of voxels against a set's Monte Carlo ground truth, with that
+/// ground truth's own noise, sqrt(mean(stderr²)), and the error it leaves once that noise is
+/// taken out, e_true = sqrt(max(0, RMSE² − noise²)): a prediction's error and the Monte Carlo
+/// noise are independent, so their mean squares add. The noise is known only where every volume
+/// of the group lists its standard errors.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Score {
+    /// (voxel, channel) values scored.
+    pub values: usize,
+    pub rmse: f64,
+    pub rmse_srgb: Option<f64>,
+    pub de2000_mean: Option<f64>,
+    pub ground_truth_noise_rmse: Option<f64>,
+    pub e_true: Option<f64>,
+}
+
+impl Score {
+    pub fn of(name: &Path, truth: Vec<f32>, prediction: Vec<f32>, stderr: Option<&[f32]>) -> Result<Score> {
+        let values = truth.len();
+        let errors = Errors::of(name, truth, prediction)?;
+        // In f64: a set's mean square sums up to millions of values.
+        let noise = stderr.map(|e| (e.iter().map(|&e| e as f64 * e as f64).sum::<f64>() / e.len().max(1) as f64).sqrt());
+        Ok(Score {
+            values,
+            rmse: errors.rmse,
+            rmse_srgb: errors.rmse_srgb,
+            de2000_mean: errors.de2000_mean,
+            ground_truth_noise_rmse: noise,
+            e_true: noise.map(|n| (errors.rmse * errors.rmse - n * n).max(0.0).sqrt()),
+        })
+    }
+}
+
+/// A model's [`Score`] on every volume of a [`Dataset`] (in its order) and on all of them pooled.
+#[derive(Clone, Debug)]
+pub struct SetScore {
+    pub volumes: Vec<Score>,
+    pub pooled: Score,
+}
+
+impl SourceCache<'_> {
+    /// Scores `model` on every voxel of the dataset, volume by volume, against its ground truth.
+    pub fn score(&mut self, model: &dyn Predict) -> Result<SetScore> {
+        let data = self.data;
+        if data.volumes.is_empty() {
+            return Err(Error::invalid("the training sets hold no volumes"));
+        }
+        let (mut all_truth, mut all_prediction, mut all_stderr) = (Vec::new(), Vec::new(), Some(Vec::new()));
+        let mut volumes = Vec::with_capacity(data.volumes.len());
+        for v in &data.volumes {
+            let k = v.voxels.len();
+            let prediction = self.predict(model, &v.voxels.clone().collect::<Vec<_>>())?;
+            let truth = data.targets[v.voxels.start * CHANNELS..v.voxels.end * CHANNELS].to_vec();
+            let stderr = match &v.stderr {
+                Some(path) => Some(read_array_shaped::<f32>(path, &[Some(k), Some(CHANNELS)])?.data),
+                None => None,
+            };
+            volumes.push(Score::of(&v.set.join(&v.id), truth.clone(), prediction.clone(), stderr.as_deref())?);
+            all_truth.extend(truth);
+            all_prediction.extend(prediction);
+            all_stderr = all_stderr.zip(stderr).map(|(mut all, e)| {
+                all.extend(e);
+                all
+            });
+        }
+        let pooled = Score::of(Path::new("all volumes"), all_truth, all_prediction, all_stderr.as_deref())?;
+        Ok(SetScore { volumes, pooled })
+    }
+}
+
 fn fnv1a(bytes: &[u8]) -> u64 {
     bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
 }
