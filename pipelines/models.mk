@@ -71,6 +71,24 @@ rpnn-model-resume: rpnn-training-set | build
 	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --resume data/models/m34 --epochs $(RPNN_EPOCHS) --quiet
 	$(MAKE) --no-print-directory rpnn-curves
 
+# A second cosine cycle from the finished m34 (a warm restart, SGDR's idea: m34's weights, Adam's
+# moments fresh, the rate from RPNN_CYCLE2_LR down to 1e-5 over RPNN_CYCLE2_EPOCHS epochs, all the
+# volumes, seed 2 for another data order), every epoch scored on the held-out set. m34's own cosine
+# had converged for its length, and the data-size study says steps limit it, not volumes (README).
+# 2e-4 is m34's rate around its epoch 12, below the 1e-3 at which its early epochs jumped about.
+# About 110 min on the 2-core machines; an interrupted run continues with rpnn-model-cycle2-resume.
+RPNN_CYCLE2_EPOCHS ?= 12
+RPNN_CYCLE2_LR ?= 2e-4
+RPNN_MODEL_CYCLE2 ?= out/models/m34-cycle2
+.PHONY: rpnn-model-cycle2 rpnn-model-cycle2-resume
+## rpnn-model-cycle2 -- a second cosine cycle of m34 from data/models/m34: out/models/m34-cycle2
+rpnn-model-cycle2: rpnn-training-set $(RPNN_HELDOUT)/manifest.json | build
+	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --loss $(RPNN_LOSS) --init $(RPNN_MODEL) --learning-rate $(RPNN_CYCLE2_LR) --epochs $(RPNN_CYCLE2_EPOCHS) --cosine-epochs $(RPNN_CYCLE2_EPOCHS) --seed 2 --heldout $(RPNN_HELDOUT) --quiet -o $(RPNN_MODEL_CYCLE2)
+
+## rpnn-model-cycle2-resume -- continue an interrupted make rpnn-model-cycle2 (same weights as one run)
+rpnn-model-cycle2-resume: rpnn-training-set $(RPNN_HELDOUT)/manifest.json | build
+	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --resume $(RPNN_MODEL_CYCLE2) --epochs $(RPNN_CYCLE2_EPOCHS) --heldout $(RPNN_HELDOUT) --quiet
+
 ## rpnn-curves -- the learning curves of data/models/m34: docs/images/m34-learning-curves.png
 rpnn-curves: | build
 	$(BIN)/picture curves --log data/models/m34/log.jsonl --y train_rmse,validation_rmse,train_de2000,validation_de2000 -o docs/images/m34-learning-curves.png
