@@ -145,6 +145,26 @@ fn a_tiny_print_is_optimised_and_judged() {
         assert!(v.is_finite() && v > 0.0, "{report:?}");
     }
     assert!(report.mc_naive.p95 >= report.mc_naive.mean * 0.5);
+    // The table's quantisation: every judged target against the measured mixture nearest it,
+    // searched here over the whole table.
+    let table = printvol::optimize::MixtureTable::load(&summary.mixtures).unwrap();
+    let target = read_array::<f32>(&out.join("target.npy")).unwrap().data;
+    let judged = read_array::<i32>(&out.join("judged.npy")).unwrap().data;
+    let lab = |rgb: [f64; 3]| printvol::metrics::color::linear_rgb_to_lab(rgb);
+    let nearest: Vec<f64> = judged
+        .iter()
+        .map(|&i| {
+            let t = lab(std::array::from_fn(|c| target[3 * i as usize + c] as f64));
+            table
+                .mixtures
+                .iter()
+                .map(|m| printvol::metrics::color::delta_e2000(t, lab(m.appearance)))
+                .fold(f64::INFINITY, f64::min)
+        })
+        .collect();
+    let mean = nearest.iter().sum::<f64>() / nearest.len() as f64;
+    // The report holds the table's appearances as f32, like the other arrays it compares.
+    assert!((report.naive_table.mean - mean).abs() < 1e-5, "{:?} vs {mean}", report.naive_table);
     assert!(out.join("optimize.png").exists());
 }
 

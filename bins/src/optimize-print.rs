@@ -289,6 +289,12 @@ fn report(dir: &Path, quiet: bool) -> Result<()> {
     let predicted = at_judged(rgb(files::PREDICTED_OPTIMIZED, n)?);
     let predicted_naive = at_judged(rgb(files::PREDICTED_NAIVE, n)?);
     let (mc_optimized, mc_naive) = (rgb(files::MC_OPTIMIZED, judged.len())?, rgb(files::MC_NAIVE, judged.len())?);
+    // The table the run's baseline was picked from: each judged voxel's mixture, as measured.
+    let table = MixtureTable::load(&summary.mixtures)?;
+    let naive_table: Vec<f32> = target
+        .chunks_exact(3)
+        .flat_map(|t| table.nearest([t[0], t[1], t[2]].map(f64::from)).appearance.map(|v| v as f32))
+        .collect();
     let pixels = face_pixels(volume.shape, face, &positions);
     let projection =
         printvol::picture::view::Projection::seen_from(Side { axis: face.axis(), positive: face.positive() });
@@ -302,6 +308,7 @@ fn report(dir: &Path, quiet: bool) -> Result<()> {
         predicted_naive: &predicted_naive,
         mc_optimized: &mc_optimized,
         mc_naive: &mc_naive,
+        naive_table: &naive_table,
     };
     let report = Report::new(&arrays, &block, blocks, block_voxels);
 

@@ -156,6 +156,11 @@ pub struct Report {
     pub mc_optimized: Spread,
     pub pred_vs_mc_optimized: Spread,
     pub pred_vs_mc_naive: Spread,
+    /// The mixture table's own quantisation: the measured appearance of the mixture the naive
+    /// baseline picks, on its thick slab, against the target. What the naive print would show if
+    /// no light crossed between columns; most of its error where this is close to
+    /// `mc_naive`, which then says more about the table's steps than about scattering.
+    pub naive_table: Spread,
     /// The same as seen at a viewing resolution: linear RGB averaged over blocks of about
     /// `block_mm` square of the face (`block_voxels` (right, up) voxels), the target too, then
     /// ΔE2000 per block. A halftone varies from voxel to voxel on a scale the eye does not
@@ -223,6 +228,9 @@ pub struct Judged<'a> {
     pub predicted_naive: &'a [f32],
     pub mc_optimized: &'a [f32],
     pub mc_naive: &'a [f32],
+    /// The measured appearance (the mixture table's) of the mixture the naive baseline gives
+    /// each voxel's column.
+    pub naive_table: &'a [f32],
 }
 
 impl Report {
@@ -233,6 +241,7 @@ impl Report {
         let mc_optimized = spread(&delta_e(j.mc_optimized, j.target));
         let pred_vs_mc_optimized = spread(&delta_e(j.predicted_optimized, j.mc_optimized));
         let pred_vs_mc_naive = spread(&delta_e(j.predicted_naive, j.mc_naive));
+        let naive_table = spread(&delta_e(j.naive_table, j.target));
         let means = |v: &[f32]| block_means(v, block, blocks);
         let target = means(j.target);
         let (mc_opt, mc_nai) = (means(j.mc_optimized), means(j.mc_naive));
@@ -247,6 +256,7 @@ impl Report {
             mc_optimized,
             pred_vs_mc_optimized,
             pred_vs_mc_naive,
+            naive_table,
             block_mm: BLOCK_MM,
             block_voxels,
             blocks,
@@ -272,12 +282,20 @@ mod tests {
     fn a_perfect_print_scores_zero() {
         let t = [0.2f32, 0.3, 0.4, 0.5, 0.1, 0.05];
         let naive = [0.25, 0.3, 0.4, 0.5, 0.1, 0.05];
-        let j = Judged { target: &t, predicted_optimized: &t, predicted_naive: &t, mc_optimized: &t, mc_naive: &naive };
+        let j = Judged {
+            target: &t,
+            predicted_optimized: &t,
+            predicted_naive: &t,
+            mc_optimized: &t,
+            mc_naive: &naive,
+            naive_table: &naive,
+        };
         let r = Report::new(&j, &[0, 1], 2, [1, 1]);
         assert_eq!(r.de2000_mc_optimized, 0.0);
         assert_eq!(r.de2000_pred_vs_mc_optimized, 0.0);
         assert!(r.de2000_mc_naive > 0.0 && r.gain == Some(0.0));
         assert_eq!(r.blocks_mc_naive, r.mc_naive);
+        assert_eq!(r.naive_table, r.mc_naive);
     }
 
     #[test]
@@ -296,6 +314,7 @@ mod tests {
             predicted_naive: &print,
             mc_optimized: &print,
             mc_naive: &print,
+            naive_table: &print,
         };
         let r = Report::new(&j, &block, blocks, [2, 1]);
         assert!(r.de2000_mc_optimized > 1.0);
