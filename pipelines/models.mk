@@ -79,15 +79,22 @@ rpnn-model-resume: rpnn-training-set | build
 # About 110 min on the 2-core machines; an interrupted run continues with rpnn-model-cycle2-resume.
 RPNN_CYCLE2_EPOCHS ?= 12
 RPNN_CYCLE2_LR ?= 2e-4
-RPNN_MODEL_CYCLE2 ?= out/models/m34-cycle2
+RPNN_MODEL_CYCLE2 ?= data/models/m34-cycle2
 .PHONY: rpnn-model-cycle2 rpnn-model-cycle2-resume
-## rpnn-model-cycle2 -- a second cosine cycle of m34 from data/models/m34: out/models/m34-cycle2
+## rpnn-model-cycle2 -- a second cosine cycle of m34 from data/models/m34: data/models/m34-cycle2 and its curves
 rpnn-model-cycle2: rpnn-training-set $(RPNN_HELDOUT)/manifest.json | build
 	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --loss $(RPNN_LOSS) --init $(RPNN_MODEL) --learning-rate $(RPNN_CYCLE2_LR) --epochs $(RPNN_CYCLE2_EPOCHS) --cosine-epochs $(RPNN_CYCLE2_EPOCHS) --seed 2 --heldout $(RPNN_HELDOUT) --quiet -o $(RPNN_MODEL_CYCLE2)
+	$(MAKE) --no-print-directory rpnn-curves-cycle2
 
 ## rpnn-model-cycle2-resume -- continue an interrupted make rpnn-model-cycle2 (same weights as one run)
 rpnn-model-cycle2-resume: rpnn-training-set $(RPNN_HELDOUT)/manifest.json | build
 	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --resume $(RPNN_MODEL_CYCLE2) --epochs $(RPNN_CYCLE2_EPOCHS) --heldout $(RPNN_HELDOUT) --quiet
+	$(MAKE) --no-print-directory rpnn-curves-cycle2
+
+.PHONY: rpnn-curves-cycle2
+## rpnn-curves-cycle2 -- the second cycle's learning curves, held-out error too: docs/images/m34-cycle2-curves.png
+rpnn-curves-cycle2: | build
+	$(BIN)/picture curves --log $(RPNN_MODEL_CYCLE2)/log.jsonl --y train_rmse,validation_rmse,heldout_e_true,heldout_de2000 -o docs/images/m34-cycle2-curves.png
 
 ## rpnn-curves -- the learning curves of data/models/m34: docs/images/m34-learning-curves.png
 rpnn-curves: | build
@@ -140,6 +147,7 @@ rpnn-heldout: $(RPNN_HELDOUT)/manifest.json | build
 	$(BIN)/eval-rpnn --data $(RPNN_HELDOUT) --model $(RPNN_MODEL) --source gauss --json $(RPNN_HELDOUT)/eval-m34-gauss.json --quiet
 	test ! -f $(RPNN_MODEL_GAUSS)/weights.safetensors || $(BIN)/eval-rpnn --data $(RPNN_HELDOUT) --model $(RPNN_MODEL_GAUSS) --source gauss --json $(RPNN_HELDOUT)/eval-m34-gauss-gauss.json --quiet
 	test ! -f $(RPNN_MODEL_GAUSS)/weights.safetensors || $(BIN)/eval-rpnn --data $(RPNN_HELDOUT) --model $(RPNN_MODEL_GAUSS) --source box --json $(RPNN_HELDOUT)/eval-m34-gauss-box.json --quiet
+	test ! -f $(RPNN_MODEL_CYCLE2)/weights.safetensors || $(BIN)/eval-rpnn --data $(RPNN_HELDOUT) --model $(RPNN_MODEL_CYCLE2) --source box --json $(RPNN_HELDOUT)/eval-m34-cycle2-box.json --quiet
 
 # A fine-tuned variant's model is made on purpose (minutes of training), never as a side effect.
 $(RPNN_MODEL_GAUSS)/weights.safetensors:
