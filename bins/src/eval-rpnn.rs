@@ -2,13 +2,13 @@
 //! Carlo ground truth (issue 6 item 5: held-out volumes).
 
 use clap::Parser;
+use printvol::Result;
 use printvol::io::json::write_json;
 use printvol::log::{Log, run_tool_naming};
 use printvol::materials::CHANNELS;
 use printvol::rpnn::dataset::{Dataset, SourceCache, StencilInput};
 use printvol::rpnn::train::MEMORY_BUDGET;
 use printvol::rpnn::{self, Precision};
-use printvol::Result;
 use printvol_bins::{QuietArg, SetMaterialsArg};
 use serde_json::{Value, json};
 use std::path::PathBuf;

@@ -124,8 +124,8 @@ struct Args {
 const DEFAULT_EPOCHS: usize = 10;
 const DEFAULT_VALIDATION_FRACTION: f64 = 0.1;
 const DEFAULT_MIN_LEARNING_RATE: f64 = 1e-5;
-/// Bytes of the held-out sets' stencil sources held between epochs (24 volumes of
-/// `make rpnn-heldout` hold about 120 MB); a larger set is scored window by window.
+/// Bytes of the held-out sets' stencil sources held between epochs (the generator's volumes hold
+/// about 5 MB each: the 24 of `make rpnn-heldout` fit); a larger set is scored window by window.
 const HELDOUT_BUDGET: usize = 512 << 20;
 
 /// The library settings this tool's flags set, for its error messages.
@@ -361,7 +361,8 @@ fn run_into(args: &Args, created: &mut Option<PathBuf>) -> Result<()> {
         .open(&log_path)
         .map_err(|e| Error::io(&log_path, e))?;
     let init = args.init.clone();
-    let heldout_json = heldout.as_ref().map(|h| json!({"sets": args.heldout, "volumes": h.volumes.len(), "voxels": h.voxels()}));
+    let heldout_json =
+        heldout.as_ref().map(|h| json!({"sets": args.heldout, "volumes": h.volumes.len(), "voxels": h.voxels()}));
     let mut observer = Epochs {
         heldout: heldout.as_ref().map(|h| SourceCache::new(h, HELDOUT_BUDGET)),
         log: &log,

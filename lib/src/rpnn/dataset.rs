@@ -524,7 +524,8 @@ impl Score {
         let values = truth.len();
         let errors = Errors::of(name, truth, prediction)?;
         // In f64: a set's mean square sums up to millions of values.
-        let noise = stderr.map(|e| (e.iter().map(|&e| e as f64 * e as f64).sum::<f64>() / e.len().max(1) as f64).sqrt());
+        let noise =
+            stderr.map(|e| (e.iter().map(|&e| e as f64 * e as f64).sum::<f64>() / e.len().max(1) as f64).sqrt());
         Ok(Score {
             values,
             rmse: errors.rmse,
