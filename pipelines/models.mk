@@ -76,7 +76,7 @@ rpnn-model-resume: rpnn-training-set | build
 # volumes, seed 2 for another data order), every epoch scored on the held-out set. m34's own cosine
 # had converged for its length, and the data-size study says steps limit it, not volumes (README).
 # 2e-4 is m34's rate around its epoch 12, below the 1e-3 at which its early epochs jumped about.
-# About 110 min on the 2-core machines; an interrupted run continues with rpnn-model-cycle2-resume.
+# About 2 h 15 min on the 2-core machines; an interrupted run continues with rpnn-model-cycle2-resume.
 RPNN_CYCLE2_EPOCHS ?= 12
 RPNN_CYCLE2_LR ?= 2e-4
 RPNN_MODEL_CYCLE2 ?= data/models/m34-cycle2
