@@ -11,6 +11,7 @@
 //! prediction's error at n_eq = V/e_true² samples per value; its time grows linearly in the
 //! samples, t_D·n_eq/spp_D, and the speed-up at equal error is that time over the prediction's.
 
+use crate::metrics::stats::{mean_square_noise, noise_free_rmse};
 use serde::{Deserialize, Serialize};
 
 /// The noise of the Monte Carlo reference and what it cost.
@@ -33,7 +34,7 @@ impl McNoise {
     /// From per-value standard errors and, where known, per-value sample counts.
     pub fn from_stderr(stderr: &[f32], samples: Option<&[f64]>, spp: f64, seconds: Option<f64>) -> McNoise {
         let n = stderr.len() as f64;
-        let mean_stderr_sq = stderr.iter().map(|&s| (s as f64) * (s as f64)).sum::<f64>() / n;
+        let mean_stderr_sq = mean_square_noise(stderr);
         let (spp, variance_per_sample) = match samples {
             Some(k) => {
                 debug_assert_eq!(k.len(), stderr.len());
@@ -48,7 +49,7 @@ impl McNoise {
 
 /// The prediction's RMSE against the noise-free truth, from its RMSE against D.
 pub fn true_error(rmse_vs_d: f64, noise: &McNoise) -> f64 {
-    (rmse_vs_d * rmse_vs_d - noise.mean_stderr_sq).max(0.0).sqrt()
+    noise_free_rmse(rmse_vs_d, noise.mean_stderr_sq)
 }
 
 /// Whether D's cost at equal error could be worked out.

@@ -58,6 +58,19 @@ pub fn psnr(mse: f64, range: f64) -> f64 {
     -10.0 * (mse / (range * range)).log10()
 }
 
+/// mean(stderr²), summed in f64: the mean squared error that a Monte Carlo reference's own noise
+/// adds to any comparison with it (0 for no values).
+pub fn mean_square_noise(stderr: &[f32]) -> f64 {
+    stderr.iter().map(|&s| s as f64 * s as f64).sum::<f64>() / stderr.len().max(1) as f64
+}
+
+/// A prediction's RMSE against the noise-free truth, from its RMSE against a noisy reference
+/// whose noise has mean square `mean_square_noise`: the two are independent, so their mean
+/// squares add, e_true = sqrt(max(0, RMSE² − noise²)).
+pub fn noise_free_rmse(rmse: f64, mean_square_noise: f64) -> f64 {
+    (rmse * rmse - mean_square_noise).max(0.0).sqrt()
+}
+
 /// The normalisers shared by every group of one comparison.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Scale {

@@ -22,6 +22,7 @@ use crate::generate::training_set::{MANIFEST_FILE, TrainingManifest};
 use crate::io::npy::read_array_shaped;
 use crate::materials::{CHANNELS, Materials};
 use crate::metrics::input::Inputs;
+use crate::metrics::stats::{mean_square_noise, noise_free_rmse};
 use crate::metrics::{Options, compare};
 use crate::repnet::RepnetStencils;
 use crate::rng::splitmix64;
@@ -523,16 +524,14 @@ impl Score {
     pub fn of(name: &Path, truth: Vec<f32>, prediction: Vec<f32>, stderr: Option<&[f32]>) -> Result<Score> {
         let values = truth.len();
         let errors = Errors::of(name, truth, prediction)?;
-        // In f64: a set's mean square sums up to millions of values.
-        let noise =
-            stderr.map(|e| (e.iter().map(|&e| e as f64 * e as f64).sum::<f64>() / e.len().max(1) as f64).sqrt());
+        let noise_sq = stderr.map(mean_square_noise);
         Ok(Score {
             values,
             rmse: errors.rmse,
             rmse_srgb: errors.rmse_srgb,
             de2000_mean: errors.de2000_mean,
-            ground_truth_noise_rmse: noise,
-            e_true: noise.map(|n| (errors.rmse * errors.rmse - n * n).max(0.0).sqrt()),
+            ground_truth_noise_rmse: noise_sq.map(f64::sqrt),
+            e_true: noise_sq.map(|n| noise_free_rmse(errors.rmse, n)),
         })
     }
 }
