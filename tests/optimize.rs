@@ -87,6 +87,8 @@ fn a_tiny_print_is_optimised_and_judged() {
         "0.2",
         "--judge-stride",
         "2",
+        "--naive-steps",
+        "3",
         "--quiet",
         "-o",
         out.to_str().unwrap(),
@@ -97,6 +99,7 @@ fn a_tiny_print_is_optimised_and_judged() {
     assert_eq!(summary.positions, 12 * 24);
     assert_eq!(summary.variables, 7 * 12 * 24);
     assert_eq!(summary.judged, 6 * 12);
+    assert_eq!(summary.naive_steps, 3);
     assert_eq!(summary.history.len(), 4);
     assert!(summary.history.iter().all(|h| h.loss.is_finite() && h.de2000.is_finite()));
     assert!(summary.predicted_de2000_relaxed <= summary.history[0].de2000 + 1e-9);
@@ -145,9 +148,11 @@ fn a_tiny_print_is_optimised_and_judged() {
         assert!(v.is_finite() && v > 0.0, "{report:?}");
     }
     assert!(report.mc_naive.p95 >= report.mc_naive.mean * 0.5);
-    // The table's quantisation: every judged target against the measured mixture nearest it,
-    // searched here over the whole table.
-    let table = printvol::optimize::MixtureTable::load(&summary.mixtures).unwrap();
+    // The table's quantisation: every judged target against the mixture nearest it, searched here
+    // over the whole table the baseline picked from (the measured steps of 1, interpolated to 1/3).
+    let measured = printvol::optimize::MixtureTable::load(&summary.mixtures).unwrap();
+    let table = measured.refined(3, &summary.mixtures).unwrap();
+    assert_eq!(table.mixtures.len(), 35); // C(7, 4)
     let target = read_array::<f32>(&out.join("target.npy")).unwrap().data;
     let judged = read_array::<i32>(&out.join("judged.npy")).unwrap().data;
     let lab = |rgb: [f64; 3]| printvol::metrics::color::linear_rgb_to_lab(rgb);
@@ -211,6 +216,8 @@ fn bad_input_is_refused_by_name_and_leaves_nothing() {
     // A depth that reaches no voxel, and more than one face.
     run(&volume, &target, &["--depth-mm", "0.01"], "reaches no voxel");
     run(&volume, &target, &["--faces", "+z,-x"], "exactly one face");
+    // A baseline grid past the finest the interpolation makes.
+    run(&volume, &target, &["--naive-steps", "40"], "--naive-steps");
     // Labels the materials file lacks.
     let mut odd = Volume::load(&volume).unwrap();
     let i = odd.index(5, 5, 5);

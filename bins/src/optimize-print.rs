@@ -26,7 +26,8 @@ use std::time::Instant;
 /// it on box stencils (Config A), the face shows --target: Adam on a softmax relaxation of the
 /// five printing materials per voxel, with the exact gradient (m34's input gradient, the adjoint
 /// of the box filter), then error-diffused back to one material per voxel. The naive baseline
-/// gives each column the measured mixture (--mixtures, from measure-mixtures) nearest its target.
+/// gives each column the mixture of the table (--mixtures, from measure-mixtures) nearest its
+/// target, on the table's own grid or, with --naive-steps, on a finer grid interpolated from it.
 ///
 ///   optimize-print --volume V --target T.png --model DIR --mixtures M.json -o DIR
 ///       writes DIR/ optimized_discrete_volume.gz naive_discrete_volume.gz positions.npy
@@ -84,6 +85,11 @@ struct Args {
     /// The mixture table of measure-mixtures.
     #[arg(long, value_name = "M.json")]
     mixtures: Option<PathBuf>,
+    /// The naive baseline picks from the table interpolated on a grid of step 1/N (a multiple of
+    /// the table's steps, at most 32): piecewise linear between the measured mixtures, so a
+    /// column's mixture is not held to the measured steps. Default: the table's own grid.
+    #[arg(long, value_name = "N")]
+    naive_steps: Option<u32>,
     #[command(flatten)]
     materials: MaterialsArg,
     #[command(flatten)]
@@ -104,12 +110,18 @@ enum Command {
 
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
-    run_tool_naming(&[("depth", "--depth-mm"), ("materials", "--materials"), ("faces", "--faces")], || {
-        match &args.command {
+    run_tool_naming(
+        &[
+            ("depth", "--depth-mm"),
+            ("materials", "--materials"),
+            ("faces", "--faces"),
+            ("naive steps", "--naive-steps"),
+        ],
+        || match &args.command {
             Some(Command::Report { dir }) => report(dir, args.quiet.quiet),
             None => run(&args),
-        }
-    })
+        },
+    )
 }
 
 fn required<'a>(value: &'a Option<PathBuf>, flag: &str) -> Result<&'a PathBuf> {
@@ -175,7 +187,8 @@ fn run(args: &Args) -> Result<()> {
         json!({"volume": volume_path, "face": face.name(), "positions": layout.positions.len(), "variables": layout.variables.len(), "depth_mm": args.depth_mm}),
     );
     let problem = Problem::new(&volume, &materials, &model, &layout, aim);
-    let naive = naive_fractions(&layout, &target, &table);
+    let naive_steps = args.naive_steps.unwrap_or(table.steps);
+    let naive = naive_fractions(&layout, &target, &table.refined(naive_steps, mixtures_path)?);
     let naive_volume = discretize(&volume, &layout, &naive);
 
     let progress = log.progress(args.iterations as u64 + 1, "optimising");
@@ -232,6 +245,7 @@ fn run(args: &Args) -> Result<()> {
         target_image: target_path.clone(),
         model: model_dir.clone(),
         mixtures: mixtures_path.clone(),
+        naive_steps,
         materials: Materials::source_description(args.materials.materials.as_deref()),
         face: face.name().into(),
         depth_mm: args.depth_mm,
@@ -289,12 +303,16 @@ fn report(dir: &Path, quiet: bool) -> Result<()> {
     let predicted = at_judged(rgb(files::PREDICTED_OPTIMIZED, n)?);
     let predicted_naive = at_judged(rgb(files::PREDICTED_NAIVE, n)?);
     let (mc_optimized, mc_naive) = (rgb(files::MC_OPTIMIZED, judged.len())?, rgb(files::MC_NAIVE, judged.len())?);
-    // The table the run's baseline was picked from: each judged voxel's mixture, as measured.
-    let table = MixtureTable::load(&summary.mixtures)?;
-    let naive_table: Vec<f32> = target
-        .chunks_exact(3)
-        .flat_map(|t| table.nearest([t[0], t[1], t[2]].map(f64::from)).appearance.map(|v| v as f32))
-        .collect();
+    // The table the run's baseline was picked from: each judged voxel's mixture, as measured or
+    // as interpolated on the run's finer grid.
+    let measured = MixtureTable::load(&summary.mixtures)?;
+    let table = match summary.naive_steps {
+        0 => measured,
+        steps => measured.refined(steps, &summary.mixtures)?,
+    };
+    let judged_targets: Vec<[f64; 3]> = target.chunks_exact(3).map(|t| [t[0], t[1], t[2]].map(f64::from)).collect();
+    let naive_table: Vec<f32> =
+        table.nearest(&judged_targets).iter().flat_map(|&i| table.mixtures[i].appearance.map(|v| v as f32)).collect();
     let pixels = face_pixels(volume.shape, face, &positions);
     let projection =
         printvol::picture::view::Projection::seen_from(Side { axis: face.axis(), positive: face.positive() });

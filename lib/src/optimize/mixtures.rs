@@ -171,18 +171,112 @@ impl MixtureTable {
         self.mixtures.iter().find(|m| m.fractions[slot] == 1.0)
     }
 
-    /// The mixture whose appearance is nearest `rgb` (linear RGB) in ΔE2000; the first of equals.
-    pub fn nearest(&self, rgb: [f64; CHANNELS]) -> &Mixture {
-        let lab = linear_rgb_to_lab(rgb);
-        let mut best = (f64::INFINITY, &self.mixtures[0]);
-        for m in &self.mixtures {
-            let d = delta_e2000(lab, linear_rgb_to_lab(m.appearance));
-            if d < best.0 {
-                best = (d, m);
-            }
-        }
-        best.1
+    /// For each of `targets` (linear RGB), the index of the mixture whose appearance is nearest it
+    /// in ΔE2000; the first of equals.
+    pub fn nearest(&self, targets: &[[f64; CHANNELS]]) -> Vec<usize> {
+        use rayon::prelude::*;
+        let labs: Vec<[f64; 3]> = self.mixtures.iter().map(|m| linear_rgb_to_lab(m.appearance)).collect();
+        targets
+            .par_iter()
+            .map(|&rgb| {
+                let lab = linear_rgb_to_lab(rgb);
+                let mut best = (f64::INFINITY, 0);
+                for (i, &m) in labs.iter().enumerate() {
+                    let d = delta_e2000(lab, m);
+                    if d < best.0 {
+                        best = (d, i);
+                    }
+                }
+                best.1
+            })
+            .collect()
     }
+
+    /// The table on the finer grid of step 1/`steps`, a multiple of the table's own, each new
+    /// mixture's appearance interpolated piecewise linearly between the measured ones over Kuhn's
+    /// triangulation of the simplex grid, as a printer profile interpolates its measured chart;
+    /// its standard error is the interpolation weights' propagation of theirs. The measured
+    /// mixtures keep their values. An interpolated appearance is an estimate, not a measurement:
+    /// a baseline built on one is judged by Monte Carlo. `path` names the table in errors.
+    pub fn refined(&self, steps: u32, path: &Path) -> Result<MixtureTable> {
+        if steps == 0 || steps % self.steps != 0 || steps > MAX_REFINED_STEPS {
+            return Err(Error::setting(
+                "naive steps",
+                format!("{steps}: give a multiple of the table's {} steps, at most {MAX_REFINED_STEPS}", self.steps),
+            ));
+        }
+        let measured: std::collections::HashMap<[u32; INKS.len()], &Mixture> =
+            self.mixtures.iter().map(|m| (grid_counts(&m.fractions, self.steps), m)).collect();
+        let mut mixtures = Vec::new();
+        for fractions in simplex_grid(steps) {
+            let mut appearance = [0.0; CHANNELS];
+            let mut variance = [0.0; CHANNELS];
+            for (counts, weight) in kuhn_vertices(&fractions, self.steps) {
+                let m = measured.get(&counts).ok_or_else(|| {
+                    let at = counts.map(|c| c as f64 / self.steps as f64);
+                    Error::format(path, format!("the grid's mixture {at:?} is missing: cannot interpolate"))
+                })?;
+                for c in 0..CHANNELS {
+                    appearance[c] += weight * m.appearance[c];
+                    variance[c] += (weight * m.stderr[c]).powi(2);
+                }
+            }
+            mixtures.push(Mixture { fractions, appearance, stderr: variance.map(f64::sqrt) });
+        }
+        Ok(MixtureTable { steps, mixtures, ..self.clone() })
+    }
+}
+
+/// The finest grid [`MixtureTable::refined`] makes: C(36, 4) = 58 905 mixtures.
+pub const MAX_REFINED_STEPS: u32 = 32;
+
+/// The counts (multiples of 1/`steps`) of a grid mixture's fractions.
+fn grid_counts(fractions: &[f64; INKS.len()], steps: u32) -> [u32; INKS.len()] {
+    fractions.map(|f| (f * steps as f64).round() as u32)
+}
+
+/// The vertices (grid counts at step 1/`steps`) and barycentric weights of the simplex of Kuhn's
+/// triangulation that holds `fractions`. In cumulative coordinates y_j = steps · (f_0 + … + f_j),
+/// j < 4, the grid's mixtures are the integer points with 0 ≤ y_0 ≤ … ≤ y_3 ≤ steps; the point
+/// lies in the unit cube at ⌊y⌋, whose Kuhn simplex is walked from ⌊y⌋ by adding the unit
+/// vectors in decreasing order of the fractional parts. Ties go to the larger index, so that
+/// every vertex keeps y's order and is a mixture. Vertices of zero weight are left out.
+fn kuhn_vertices(fractions: &[f64; INKS.len()], steps: u32) -> Vec<([u32; INKS.len()], f64)> {
+    const D: usize = INKS.len() - 1;
+    let mut y = [0.0; D];
+    let mut sum = 0.0;
+    for j in 0..D {
+        sum += fractions[j] * steps as f64;
+        // A grid point's coordinates are integers up to rounding; snap them so that floor is exact.
+        y[j] = if (sum - sum.round()).abs() < 1e-9 { sum.round() } else { sum }.clamp(0.0, steps as f64);
+    }
+    let base: [u32; D] = y.map(|v| v.floor() as u32);
+    let t: [f64; D] = std::array::from_fn(|j| y[j] - base[j] as f64);
+    let mut order: [usize; D] = std::array::from_fn(|j| j);
+    order.sort_by(|&a, &b| t[b].total_cmp(&t[a]).then(b.cmp(&a)));
+    let mut vertex = base;
+    let mut out = Vec::with_capacity(D + 1);
+    for k in 0..=D {
+        let upper = if k == 0 { 1.0 } else { t[order[k - 1]] };
+        let lower = if k == D { 0.0 } else { t[order[k]] };
+        let weight = upper - lower;
+        if weight > 1e-12 {
+            let mut counts = [0u32; INKS.len()];
+            let mut previous = 0;
+            for j in 0..D {
+                // Never below 0 by the order above; saturating, an impossible vertex is not a
+                // mixture of the table, and the caller names it rather than panicking.
+                counts[j] = vertex[j].saturating_sub(previous);
+                previous = vertex[j];
+            }
+            counts[D] = steps.saturating_sub(previous);
+            out.push((counts, weight));
+        }
+        if k < D {
+            vertex[order[k]] += 1;
+        }
+    }
+    out
 }
 
 #[cfg(test)]
@@ -212,6 +306,104 @@ mod tests {
         for (slot, &ink) in INKS.iter().enumerate() {
             let share = counts[ink as usize] as f64 / material;
             assert!((share - fractions[slot]).abs() < 0.01, "ink {ink}: {share} vs {}", fractions[slot]);
+        }
+    }
+
+    /// A table of the grid at `steps` whose appearance is an affine function of the fractions.
+    fn affine_table(steps: u32) -> MixtureTable {
+        let appearance = |f: &[f64; 5]| -> [f64; 3] {
+            std::array::from_fn(|c| 0.05 + (0..5).map(|i| f[i] * (0.1 + 0.17 * ((i + 2 * c) % 5) as f64)).sum::<f64>())
+        };
+        MixtureTable {
+            tool: "test".into(),
+            materials: "test".into(),
+            slab_mm: [1.0; 3],
+            patch_mm: 1.0,
+            voxel_mm: [0.1; 3],
+            steps,
+            settings: RenderSettings::default(),
+            quantity: "test".into(),
+            mixtures: simplex_grid(steps)
+                .iter()
+                .map(|f| Mixture { fractions: *f, appearance: appearance(f), stderr: [0.01; 3] })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn kuhn_weights_are_barycentric_coordinates_of_the_point() {
+        let mut rng = crate::rng::Pcg32::new(7, 1);
+        for trial in 0..2000 {
+            // Random points, half of them on faces and edges of the simplex (zero fractions).
+            let mut raw: [f64; 5] = std::array::from_fn(|_| rng.uniform());
+            if trial % 2 == 0 {
+                raw[trial / 2 % 5] = 0.0;
+                raw[(trial / 2 + 2) % 5] = 0.0;
+            }
+            let sum: f64 = raw.iter().sum();
+            let f = raw.map(|v| v / sum);
+            let vertices = kuhn_vertices(&f, 4);
+            assert!(!vertices.is_empty() && vertices.len() <= 5);
+            let total: f64 = vertices.iter().map(|v| v.1).sum();
+            assert!((total - 1.0).abs() < 1e-12, "{f:?}: weights sum to {total}");
+            for (counts, weight) in &vertices {
+                assert_eq!(counts.iter().sum::<u32>(), 4, "{f:?}: vertex {counts:?}");
+                assert!(*weight > 0.0);
+            }
+            for i in 0..5 {
+                let back: f64 = vertices.iter().map(|(c, w)| w * c[i] as f64 / 4.0).sum();
+                assert!((back - f[i]).abs() < 1e-12, "{f:?}: fraction {i} comes back as {back}");
+            }
+        }
+        // A grid point is its own single vertex.
+        assert_eq!(kuhn_vertices(&[0.25, 0.0, 0.5, 0.0, 0.25], 4), vec![([1, 0, 2, 0, 1], 1.0)]);
+    }
+
+    #[test]
+    fn refining_keeps_the_measured_mixtures_and_is_exact_for_affine_appearance() {
+        let table = affine_table(4);
+        let path = Path::new("table.json");
+        assert_eq!(table.refined(4, path).unwrap(), table);
+        let fine = table.refined(12, path).unwrap();
+        let exact = affine_table(12);
+        assert_eq!(fine.mixtures.len(), 1820); // C(16, 4)
+        for (got, want) in fine.mixtures.iter().zip(&exact.mixtures) {
+            assert_eq!(got.fractions, want.fractions);
+            for c in 0..3 {
+                assert!((got.appearance[c] - want.appearance[c]).abs() < 1e-12, "{:?}", got.fractions);
+            }
+            // Interpolating between independent measurements averages their noise down.
+            assert!(got.stderr.iter().all(|&s| s > 0.0 && s <= 0.01 + 1e-15));
+        }
+        // Measured mixtures appear unchanged in the refined table.
+        for m in &table.mixtures {
+            assert!(fine.mixtures.contains(m));
+        }
+    }
+
+    #[test]
+    fn refining_refuses_other_steps_and_an_incomplete_grid() {
+        let table = affine_table(4);
+        let path = Path::new("table.json");
+        for steps in [0, 6, 36] {
+            let e = table.refined(steps, path).unwrap_err().to_string();
+            assert!(e.contains("multiple of the table's 4 steps"), "{e}");
+        }
+        let mut holey = table.clone();
+        holey.mixtures.retain(|m| m.fractions != [0.25, 0.25, 0.25, 0.0, 0.25]);
+        let e = holey.refined(8, path).unwrap_err().to_string();
+        assert!(e.contains("table.json") && e.contains("missing"), "{e}");
+    }
+
+    #[test]
+    fn nearest_is_the_brute_force_minimum() {
+        let table = affine_table(4);
+        let targets = [[0.3, 0.4, 0.5], [0.05, 0.05, 0.05], [0.9, 0.2, 0.6]];
+        let found = table.nearest(&targets);
+        for (t, &i) in targets.iter().zip(&found) {
+            let lab = linear_rgb_to_lab(*t);
+            let d = |m: &Mixture| delta_e2000(lab, linear_rgb_to_lab(m.appearance));
+            assert!(table.mixtures.iter().all(|m| d(&table.mixtures[i]) <= d(m)));
         }
     }
 }

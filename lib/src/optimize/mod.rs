@@ -18,8 +18,9 @@
 //! 4. [`discretize`]: one material per voxel again, by the vector error diffusion the test
 //!    volumes are halftoned with, so the print keeps each region's mean fractions;
 //! 5. the baseline ([`naive_fractions`]): each column gets the mixture whose measured appearance
-//!    ([`mixtures`]: thick homogeneous slabs rendered by Monte Carlo) is nearest the target,
-//!    without any compensation for the light that scatters sideways.
+//!    ([`mixtures`]: thick homogeneous slabs rendered by Monte Carlo), interpolated on a finer
+//!    grid ([`MixtureTable::refined`]), is nearest the target, without any compensation for the
+//!    light that scatters sideways.
 //!
 //! Monte Carlo (mc-render) then judges both prints; `optimize-print report` compares them.
 
@@ -183,8 +184,8 @@ pub fn media_relative(
 /// The baseline: every variable voxel gets the fractions of the mixture nearest (ΔE2000) its
 /// column's target.
 pub fn naive_fractions(layout: &Layout, target: &[[f64; CHANNELS]], table: &MixtureTable) -> Vec<[f64; INKS.len()]> {
-    let per_column: Vec<[f64; INKS.len()]> = target.iter().map(|&t| table.nearest(t).fractions).collect();
-    layout.column.iter().map(|&p| per_column[p as usize]).collect()
+    let per_column = table.nearest(target);
+    layout.column.iter().map(|&p| table.mixtures[per_column[p as usize]].fractions).collect()
 }
 
 /// `volume` with each variable voxel of `layout` set to one material, by vector error diffusion

@@ -57,6 +57,10 @@ pub struct Summary {
     pub target_image: std::path::PathBuf,
     pub model: std::path::PathBuf,
     pub mixtures: std::path::PathBuf,
+    /// The grid step 1/`naive_steps` of the table the baseline picks from
+    /// ([`super::MixtureTable::refined`]); 0, in files older than the option, is the table's own.
+    #[serde(default)]
+    pub naive_steps: u32,
     pub materials: String,
     pub face: String,
     pub depth_mm: f64,
