@@ -6,7 +6,9 @@ SPP_full  := 512
 SPP_draft := 16
 SPP ?= $(SPP_$(QUALITY))
 
-RPNN_MODEL ?= data/models/m34
+# The default appearance model: m34 after its second cosine cycle (pipelines/models.mk), the lower
+# held-out error of the two (README, "the appearance network").
+RPNN_MODEL ?= data/models/m34-cycle2
 RPNN_MODEL_GAUSS ?= data/models/m34-gauss
 RPNN_MODEL_REPNET ?= data/models/m34-repnet
 # The appearance network's arithmetic: f32 (the same outputs on every machine) or bf16 (Intel AMX,

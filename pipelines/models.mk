@@ -14,6 +14,9 @@
 #   model saw), against its Monte Carlo ground truth (eval-rpnn).
 
 RPNN_TRAINING := out/training
+# m34's first cycle from the reference initialisation; the second cycle starts from it and is the
+# default RPNN_MODEL (configs.mk), from which the fine-tuned variants start.
+RPNN_MODEL_CYCLE1 := data/models/m34
 RPNN_HELDOUT := out/heldout
 TRAINING_REPNETS := out/training-repnets-$(REPRESENTATION)
 REPNET_TRAINING_SAMPLES_grid ?= $(REPNET_SAMPLES_grid_full)
@@ -63,12 +66,12 @@ $(RPNN_TRAINING)/part-%/manifest.json: | build
 # with `make rpnn-model-resume`, to the same weights.
 ## rpnn-model -- the training set and the appearance model data/models/m34 (with its learning curves)
 rpnn-model: rpnn-training-set | build
-	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --loss $(RPNN_LOSS) --epochs $(RPNN_EPOCHS) --cosine-epochs $(RPNN_EPOCHS) --seed 1 --quiet -o data/models/m34
+	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --loss $(RPNN_LOSS) --epochs $(RPNN_EPOCHS) --cosine-epochs $(RPNN_EPOCHS) --seed 1 --quiet -o $(RPNN_MODEL_CYCLE1)
 	$(MAKE) --no-print-directory rpnn-curves
 
 ## rpnn-model-resume -- continue an interrupted make rpnn-model from its latest checkpoint (same weights as one run)
 rpnn-model-resume: rpnn-training-set | build
-	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --resume data/models/m34 --epochs $(RPNN_EPOCHS) --quiet
+	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --resume $(RPNN_MODEL_CYCLE1) --epochs $(RPNN_EPOCHS) --quiet
 	$(MAKE) --no-print-directory rpnn-curves
 
 # A second cosine cycle from the finished m34 (a warm restart, SGDR's idea: m34's weights, Adam's
@@ -83,7 +86,7 @@ RPNN_MODEL_CYCLE2 ?= data/models/m34-cycle2
 .PHONY: rpnn-model-cycle2 rpnn-model-cycle2-resume
 ## rpnn-model-cycle2 -- a second cosine cycle of m34 from data/models/m34: data/models/m34-cycle2 and its curves
 rpnn-model-cycle2: rpnn-training-set $(RPNN_HELDOUT)/manifest.json | build
-	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --loss $(RPNN_LOSS) --init $(RPNN_MODEL) --learning-rate $(RPNN_CYCLE2_LR) --epochs $(RPNN_CYCLE2_EPOCHS) --cosine-epochs $(RPNN_CYCLE2_EPOCHS) --seed 2 --heldout $(RPNN_HELDOUT) --quiet -o $(RPNN_MODEL_CYCLE2)
+	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --loss $(RPNN_LOSS) --init $(RPNN_MODEL_CYCLE1) --learning-rate $(RPNN_CYCLE2_LR) --epochs $(RPNN_CYCLE2_EPOCHS) --cosine-epochs $(RPNN_CYCLE2_EPOCHS) --seed 2 --heldout $(RPNN_HELDOUT) --quiet -o $(RPNN_MODEL_CYCLE2)
 	$(MAKE) --no-print-directory rpnn-curves-cycle2
 
 ## rpnn-model-cycle2-resume -- continue an interrupted make rpnn-model-cycle2 (same weights as one run)
@@ -98,7 +101,7 @@ rpnn-curves-cycle2: | build
 
 ## rpnn-curves -- the learning curves of data/models/m34: docs/images/m34-learning-curves.png
 rpnn-curves: | build
-	$(BIN)/picture curves --log data/models/m34/log.jsonl --y train_rmse,validation_rmse,train_de2000,validation_de2000 -o docs/images/m34-learning-curves.png
+	$(BIN)/picture curves --log $(RPNN_MODEL_CYCLE1)/log.jsonl --y train_rmse,validation_rmse,train_de2000,validation_de2000 -o docs/images/m34-learning-curves.png
 
 ## rpnn-model-gauss -- m34 fine-tuned on the training set's Gaussian stencils: data/models/m34-gauss
 rpnn-model-gauss: rpnn-training-set | build
@@ -142,12 +145,14 @@ $(RPNN_HELDOUT)/manifest.json: | build
 	$(BIN)/make-training-set --count 24 --seed 2 --first 1000 --samples-per-volume 600 --spp $(RPNN_HELDOUT_SPP) --quiet -o $(RPNN_HELDOUT)
 
 ## rpnn-heldout -- the models' error on 24 held-out volumes (another seed) against Monte Carlo
+# Each score is written to $(RPNN_HELDOUT)/eval-<model folder>-<stencils>.json.
+heldout-eval = test ! -f $(1)/weights.safetensors || $(BIN)/eval-rpnn --data $(RPNN_HELDOUT) --model $(1) --source $(2) --json $(RPNN_HELDOUT)/eval-$(notdir $(1))-$(2).json --quiet
 rpnn-heldout: $(RPNN_HELDOUT)/manifest.json | build
-	$(BIN)/eval-rpnn --data $(RPNN_HELDOUT) --model $(RPNN_MODEL) --source box --json $(RPNN_HELDOUT)/eval-m34-box.json --quiet
-	$(BIN)/eval-rpnn --data $(RPNN_HELDOUT) --model $(RPNN_MODEL) --source gauss --json $(RPNN_HELDOUT)/eval-m34-gauss.json --quiet
-	test ! -f $(RPNN_MODEL_GAUSS)/weights.safetensors || $(BIN)/eval-rpnn --data $(RPNN_HELDOUT) --model $(RPNN_MODEL_GAUSS) --source gauss --json $(RPNN_HELDOUT)/eval-m34-gauss-gauss.json --quiet
-	test ! -f $(RPNN_MODEL_GAUSS)/weights.safetensors || $(BIN)/eval-rpnn --data $(RPNN_HELDOUT) --model $(RPNN_MODEL_GAUSS) --source box --json $(RPNN_HELDOUT)/eval-m34-gauss-box.json --quiet
-	test ! -f $(RPNN_MODEL_CYCLE2)/weights.safetensors || $(BIN)/eval-rpnn --data $(RPNN_HELDOUT) --model $(RPNN_MODEL_CYCLE2) --source box --json $(RPNN_HELDOUT)/eval-m34-cycle2-box.json --quiet
+	$(call heldout-eval,$(RPNN_MODEL_CYCLE1),box)
+	$(call heldout-eval,$(RPNN_MODEL),box)
+	$(call heldout-eval,$(RPNN_MODEL),gauss)
+	$(call heldout-eval,$(RPNN_MODEL_GAUSS),gauss)
+	$(call heldout-eval,$(RPNN_MODEL_GAUSS),box)
 
 # A fine-tuned variant's model is made on purpose (minutes of training), never as a side effect.
 $(RPNN_MODEL_GAUSS)/weights.safetensors:
