@@ -8,7 +8,11 @@ own (Sharma, Wu and Dalal 2005), independent of `metrics`:
 - the share of the targets inside the convex hull (linear RGB) of the measured mixtures: whether
   the printer's gamut, as homogeneous mixtures, holds them;
 - the mean ΔE2000 from each target to the nearest measured mixture: report.json's `naive_table`,
-  checked;
+  checked, where the run's baseline picked from the measured table (optimize.json's naive_steps
+  absent, 0 or the table's own steps); a run with `--naive-steps N` picked from the table
+  interpolated on 1/N, and its `naive_table` is shown beside the grid-1/N line below, which
+  interpolates over scipy's Delaunay triangulation rather than optimize-print's Kuhn
+  triangulation (the grid's points are degenerate for Delaunay, so the two differ a little);
 - for finer simplex grids (default 8, 12, 16), the same against a table interpolated from the
   measured one, piecewise-linearly over the fractions, either of the appearance itself or of its
   Kubelka-Munk K/S = (1 - R)^2 / 2R. An estimate of what a finer or interpolating table would
@@ -71,9 +75,12 @@ def grid(steps):
 
 
 run = Path(sys.argv[1])
-steps = [int(s) for s in sys.argv[2:]] or [8, 12, 16]
 summary = json.loads((run / "optimize.json").read_text())
-table = json.loads(Path(summary["mixtures"]).read_text())["mixtures"]
+table_file = json.loads(Path(summary["mixtures"]).read_text())
+table = table_file["mixtures"]
+naive_steps = summary.get("naive_steps", 0)
+refined_run = naive_steps not in (0, table_file["steps"])
+steps = [int(s) for s in sys.argv[2:]] or sorted({8, 12, 16} | ({naive_steps} if refined_run else set()))
 fractions = np.array([m["fractions"] for m in table])
 appearance = np.array([m["appearance"] for m in table])
 target = np.load(run / "target.npy").astype(np.float64)
@@ -85,7 +92,9 @@ print(f"{len(target)} targets; inside the hull of the {len(table)} measured mixt
 measured = nearest_de(target_lab, lab(appearance))
 report = json.loads((run / "report.json").read_text()).get("naive_table")
 print(f"nearest measured mixture: ΔE2000 mean {measured.mean():.2f}, p95 {np.percentile(measured, 95):.2f}"
-      + (f" (report.json naive_table: {report['mean']:.2f})" if report else ""))
+      + (f" (report.json naive_table: {report['mean']:.2f})" if report and not refined_run else ""))
+if report and not refined_run:
+    assert abs(report["mean"] - measured.mean()) < 0.01, "report.json naive_table disagrees"
 
 km = lambda r: (1 - r) ** 2 / (2 * r)
 km_inverse = lambda q: 1 + q - np.sqrt(q * q + 2 * q)
@@ -95,5 +104,7 @@ for s in steps:
     g = grid(s)[:, :4]
     for name, values in [("appearance", linear(g)), ("K/S", km_inverse(np.maximum(ks(g), 0)))]:
         d = nearest_de(target_lab, lab(values))
+        beside = (f" (report.json naive_table: {report['mean']:.2f})"
+                  if report and refined_run and s == naive_steps and name == "appearance" else "")
         print(f"grid 1/{s} ({len(g)} mixtures), interpolated in {name}: ΔE2000 mean {d.mean():.2f}, "
-              f"p95 {np.percentile(d, 95):.2f}")
+              f"p95 {np.percentile(d, 95):.2f}{beside}")
