@@ -149,9 +149,11 @@ fn a_tiny_print_is_optimised_and_judged() {
     }
     assert!(report.mc_naive.p95 >= report.mc_naive.mean * 0.5);
     // The table's quantisation: every judged target against the mixture nearest it, searched here
-    // over the whole table the baseline picked from (the measured steps of 1, interpolated to 1/3).
+    // over the whole table the baseline picked from (the measured steps of 1, interpolated to 1/3 in
+    // K/S, the default).
     let measured = printvol::optimize::MixtureTable::load(&summary.mixtures).unwrap();
-    let table = measured.refined(3, &summary.mixtures).unwrap();
+    assert_eq!(summary.naive_interpolation.as_deref(), Some("ks"));
+    let table = measured.refined(3, printvol::optimize::Interpolation::KubelkaMunk, &summary.mixtures).unwrap();
     assert_eq!(table.mixtures.len(), 35); // C(7, 4)
     let target = read_array::<f32>(&out.join("target.npy")).unwrap().data;
     let judged = read_array::<i32>(&out.join("judged.npy")).unwrap().data;
@@ -218,6 +220,7 @@ fn bad_input_is_refused_by_name_and_leaves_nothing() {
     run(&volume, &target, &["--faces", "+z,-x"], "exactly one face");
     // A baseline grid past the finest the interpolation makes.
     run(&volume, &target, &["--naive-steps", "40"], "--naive-steps");
+    run(&volume, &target, &["--naive-steps", "2", "--naive-interpolation", "cubic"], "--naive-interpolation");
     // Labels the materials file lacks.
     let mut odd = Volume::load(&volume).unwrap();
     let i = odd.index(5, 5, 5);

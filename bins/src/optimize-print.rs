@@ -9,8 +9,8 @@ use printvol::log::{Log, peak_rss_mib, run_tool_naming};
 use printvol::materials::{BLACK, Materials, WHITE};
 use printvol::optimize::report::{self as files, Iteration, Judged, Report, Summary, corrected_target};
 use printvol::optimize::{
-    Layout, MixtureTable, Problem, Settings, discretize, face_pixels, media_relative, naive_fractions, optimize,
-    target_appearance,
+    Interpolation, Layout, MixtureTable, Problem, Settings, discretize, face_pixels, media_relative, naive_fractions,
+    optimize, target_appearance,
 };
 use printvol::picture::figures::{de_colour, upscale};
 use printvol::picture::view::{Side, srgb_of, to_square_pixels};
@@ -90,6 +90,10 @@ struct Args {
     /// column's mixture is not held to the measured steps. Default: the table's own grid.
     #[arg(long, value_name = "N")]
     naive_steps: Option<u32>,
+    /// What --naive-steps interpolates linearly in the fractions: `ks`, Kubelka–Munk's K/S of
+    /// each channel (linear in an ideal mixture's concentrations), or `appearance` itself.
+    #[arg(long, default_value = "ks", value_name = "SPACE")]
+    naive_interpolation: String,
     #[command(flatten)]
     materials: MaterialsArg,
     #[command(flatten)]
@@ -116,6 +120,7 @@ fn main() -> std::process::ExitCode {
             ("materials", "--materials"),
             ("faces", "--faces"),
             ("naive steps", "--naive-steps"),
+            ("naive interpolation", "--naive-interpolation"),
         ],
         || match &args.command {
             Some(Command::Report { dir }) => report(dir, args.quiet.quiet),
@@ -188,7 +193,9 @@ fn run(args: &Args) -> Result<()> {
     );
     let problem = Problem::new(&volume, &materials, &model, &layout, aim);
     let naive_steps = args.naive_steps.unwrap_or(table.steps);
-    let naive = naive_fractions(&layout, &target, &table.refined(naive_steps, mixtures_path)?);
+    let interpolation = Interpolation::parse(&args.naive_interpolation)?;
+    let naive_table = table.refined(naive_steps, interpolation, mixtures_path)?;
+    let naive = naive_fractions(&layout, &target, &naive_table);
     let naive_volume = discretize(&volume, &layout, &naive);
 
     let progress = log.progress(args.iterations as u64 + 1, "optimising");
@@ -246,6 +253,7 @@ fn run(args: &Args) -> Result<()> {
         model: model_dir.clone(),
         mixtures: mixtures_path.clone(),
         naive_steps,
+        naive_interpolation: (naive_steps != table.steps).then(|| interpolation.name().to_string()),
         materials: Materials::source_description(args.materials.materials.as_deref()),
         face: face.name().into(),
         depth_mm: args.depth_mm,
@@ -306,9 +314,11 @@ fn report(dir: &Path, quiet: bool) -> Result<()> {
     // The table the run's baseline was picked from: each judged voxel's mixture, as measured or
     // as interpolated on the run's finer grid.
     let measured = MixtureTable::load(&summary.mixtures)?;
+    let interpolation = Interpolation::parse(summary.naive_interpolation.as_deref().unwrap_or("appearance"))
+        .map_err(|e| Error::format(dir.join(files::SUMMARY), e.to_string()))?;
     let table = match summary.naive_steps {
         0 => measured,
-        steps => measured.refined(steps, &summary.mixtures)?,
+        steps => measured.refined(steps, interpolation, &summary.mixtures)?,
     };
     let judged_targets: Vec<[f64; 3]> = target.chunks_exact(3).map(|t| [t[0], t[1], t[2]].map(f64::from)).collect();
     let naive_table: Vec<f32> =

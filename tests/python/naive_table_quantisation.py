@@ -10,8 +10,9 @@ own (Sharma, Wu and Dalal 2005), independent of `metrics`:
 - the mean ΔE2000 from each target to the nearest measured mixture: report.json's `naive_table`,
   checked, where the run's baseline picked from the measured table (optimize.json's naive_steps
   absent, 0 or the table's own steps); a run with `--naive-steps N` picked from the table
-  interpolated on 1/N, and its `naive_table` is shown beside the grid-1/N line below, which
-  interpolates over scipy's Delaunay triangulation rather than optimize-print's Kuhn
+  interpolated on 1/N (in K/S or in appearance, as `--naive-interpolation` says), and its
+  `naive_table` is shown beside the grid-1/N line of the same space below, which interpolates
+  over scipy's Delaunay triangulation rather than optimize-print's Kuhn
   triangulation (the grid's points are degenerate for Delaunay, so the two differ a little);
 - for finer simplex grids (default 8, 12, 16), the same against a table interpolated from the
   measured one, piecewise-linearly over the fractions, either of the appearance itself or of its
@@ -80,6 +81,7 @@ table_file = json.loads(Path(summary["mixtures"]).read_text())
 table = table_file["mixtures"]
 naive_steps = summary.get("naive_steps", 0)
 refined_run = naive_steps not in (0, table_file["steps"])
+naive_space = {"appearance": "appearance", "ks": "K/S"}[summary.get("naive_interpolation", "appearance")]
 steps = [int(s) for s in sys.argv[2:]] or sorted({8, 12, 16} | ({naive_steps} if refined_run else set()))
 fractions = np.array([m["fractions"] for m in table])
 appearance = np.array([m["appearance"] for m in table])
@@ -105,6 +107,6 @@ for s in steps:
     for name, values in [("appearance", linear(g)), ("K/S", km_inverse(np.maximum(ks(g), 0)))]:
         d = nearest_de(target_lab, lab(values))
         beside = (f" (report.json naive_table: {report['mean']:.2f})"
-                  if report and refined_run and s == naive_steps and name == "appearance" else "")
+                  if report and refined_run and s == naive_steps and name == naive_space else "")
         print(f"grid 1/{s} ({len(g)} mixtures), interpolated in {name}: ΔE2000 mean {d.mean():.2f}, "
               f"p95 {np.percentile(d, 95):.2f}{beside}")

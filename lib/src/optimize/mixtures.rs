@@ -193,12 +193,13 @@ impl MixtureTable {
     }
 
     /// The table on the finer grid of step 1/`steps`, a multiple of the table's own, each new
-    /// mixture's appearance interpolated piecewise linearly between the measured ones over Kuhn's
-    /// triangulation of the simplex grid, as a printer profile interpolates its measured chart;
-    /// its standard error is the interpolation weights' propagation of theirs. The measured
-    /// mixtures keep their values. An interpolated appearance is an estimate, not a measurement:
-    /// a baseline built on one is judged by Monte Carlo. `path` names the table in errors.
-    pub fn refined(&self, steps: u32, path: &Path) -> Result<MixtureTable> {
+    /// mixture's appearance interpolated piecewise linearly, in `space`, between the measured ones
+    /// over Kuhn's triangulation of the simplex grid, as a printer profile interpolates its
+    /// measured chart; its standard error is the interpolation weights' propagation of theirs.
+    /// The measured mixtures keep their values. An interpolated appearance is an estimate, not a
+    /// measurement: a baseline built on one is judged by Monte Carlo. `path` names the table in
+    /// errors.
+    pub fn refined(&self, steps: u32, space: Interpolation, path: &Path) -> Result<MixtureTable> {
         if steps == 0 || steps % self.steps != 0 || steps > MAX_REFINED_STEPS {
             return Err(Error::setting(
                 "naive steps",
@@ -209,7 +210,7 @@ impl MixtureTable {
             self.mixtures.iter().map(|m| (grid_counts(&m.fractions, self.steps), m)).collect();
         let mut mixtures = Vec::new();
         for fractions in simplex_grid(steps) {
-            let mut appearance = [0.0; CHANNELS];
+            let mut value = [0.0; CHANNELS];
             let mut variance = [0.0; CHANNELS];
             for (counts, weight) in kuhn_vertices(&fractions, self.steps) {
                 let m = measured.get(&counts).ok_or_else(|| {
@@ -217,13 +218,71 @@ impl MixtureTable {
                     Error::format(path, format!("the grid's mixture {at:?} is missing: cannot interpolate"))
                 })?;
                 for c in 0..CHANNELS {
-                    appearance[c] += weight * m.appearance[c];
-                    variance[c] += (weight * m.stderr[c]).powi(2);
+                    let (v, slope) = space.forward(m.appearance[c]);
+                    value[c] += weight * v;
+                    variance[c] += (weight * slope * m.stderr[c]).powi(2);
                 }
             }
-            mixtures.push(Mixture { fractions, appearance, stderr: variance.map(f64::sqrt) });
+            let appearance = value.map(|v| space.inverse(v));
+            // First order: the standard error in the space, back through the slope there.
+            let stderr = std::array::from_fn(|c| variance[c].sqrt() / space.forward(appearance[c]).1);
+            mixtures.push(Mixture { fractions, appearance, stderr });
         }
         Ok(MixtureTable { steps, mixtures, ..self.clone() })
+    }
+}
+
+/// What [`MixtureTable::refined`] interpolates linearly in the fractions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Interpolation {
+    /// The appearance (linear RGB) itself.
+    Appearance,
+    /// Kubelka–Munk's K/S = (1 − R)² / 2R of each channel's reflectance R, linear in the
+    /// concentrations of an ideal mixture (one-constant theory): a little of a dark material
+    /// darkens a light mixture much more than its share, as K/S says and R does not.
+    KubelkaMunk,
+}
+
+/// The reflectances K/S maps: from this (K/S = 5·10⁵) to 1 (K/S = 0).
+const MIN_KM_REFLECTANCE: f64 = 1e-6;
+
+impl Interpolation {
+    pub fn parse(text: &str) -> Result<Interpolation> {
+        match text {
+            "appearance" => Ok(Interpolation::Appearance),
+            "ks" => Ok(Interpolation::KubelkaMunk),
+            _ => Err(Error::setting("naive interpolation", format!("{text:?}: give appearance or ks"))),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Interpolation::Appearance => "appearance",
+            Interpolation::KubelkaMunk => "ks",
+        }
+    }
+
+    /// A reflectance's value in the space and the slope |d value / d R| there.
+    fn forward(self, r: f64) -> (f64, f64) {
+        match self {
+            Interpolation::Appearance => (r, 1.0),
+            Interpolation::KubelkaMunk => {
+                let r = r.clamp(MIN_KM_REFLECTANCE, 1.0);
+                ((1.0 - r).powi(2) / (2.0 * r), ((1.0 - r * r) / (2.0 * r * r)).max(f64::MIN_POSITIVE))
+            }
+        }
+    }
+
+    /// The reflectance of a value in the space.
+    fn inverse(self, v: f64) -> f64 {
+        match self {
+            Interpolation::Appearance => v,
+            // The root in (0, 1] of R² − 2(1 + q)R + 1 = 0, written to keep its digits at large q.
+            Interpolation::KubelkaMunk => {
+                let q = v.max(0.0);
+                1.0 / (1.0 + q + (q * q + 2.0 * q).sqrt())
+            }
+        }
     }
 }
 
@@ -363,8 +422,8 @@ mod tests {
     fn refining_keeps_the_measured_mixtures_and_is_exact_for_affine_appearance() {
         let table = affine_table(4);
         let path = Path::new("table.json");
-        assert_eq!(table.refined(4, path).unwrap(), table);
-        let fine = table.refined(12, path).unwrap();
+        assert_eq!(table.refined(4, Interpolation::Appearance, path).unwrap(), table);
+        let fine = table.refined(12, Interpolation::Appearance, path).unwrap();
         let exact = affine_table(12);
         assert_eq!(fine.mixtures.len(), 1820); // C(16, 4)
         for (got, want) in fine.mixtures.iter().zip(&exact.mixtures) {
@@ -382,16 +441,36 @@ mod tests {
     }
 
     #[test]
+    fn kubelka_munk_round_trips_and_interpolates_k_over_s() {
+        for r in [1e-6, 0.012, 0.1, 0.5, 0.88, 0.999, 1.0] {
+            let (q, slope) = Interpolation::KubelkaMunk.forward(r);
+            assert!((Interpolation::KubelkaMunk.inverse(q) - r).abs() < 1e-12 * r.max(1e-3), "{r}");
+            assert!(slope > 0.0 && slope.is_finite());
+        }
+        // Half-way between black (R 0.01) and white (R 0.9) in K/S: far darker than half-way in R.
+        let mut table = affine_table(1);
+        for m in &mut table.mixtures {
+            m.appearance = if m.fractions[4] == 1.0 { [0.9; 3] } else { [0.01; 3] };
+        }
+        let fine = table.refined(2, Interpolation::KubelkaMunk, Path::new("t.json")).unwrap();
+        let half = fine.mixtures.iter().find(|m| m.fractions == [0.0, 0.0, 0.0, 0.5, 0.5]).unwrap();
+        let q = |r: f64| (1.0 - r).powi(2) / (2.0 * r);
+        let want = Interpolation::KubelkaMunk.inverse((q(0.01) + q(0.9)) / 2.0);
+        assert!((half.appearance[0] - want).abs() < 1e-12 && want < 0.03, "{:?} vs {want}", half.appearance);
+        assert!(half.stderr[0] > 0.0 && half.stderr[0].is_finite());
+    }
+
+    #[test]
     fn refining_refuses_other_steps_and_an_incomplete_grid() {
         let table = affine_table(4);
         let path = Path::new("table.json");
         for steps in [0, 6, 36] {
-            let e = table.refined(steps, path).unwrap_err().to_string();
+            let e = table.refined(steps, Interpolation::Appearance, path).unwrap_err().to_string();
             assert!(e.contains("multiple of the table's 4 steps"), "{e}");
         }
         let mut holey = table.clone();
         holey.mixtures.retain(|m| m.fractions != [0.25, 0.25, 0.25, 0.0, 0.25]);
-        let e = holey.refined(8, path).unwrap_err().to_string();
+        let e = holey.refined(8, Interpolation::KubelkaMunk, path).unwrap_err().to_string();
         assert!(e.contains("table.json") && e.contains("missing"), "{e}");
     }
 

@@ -29,7 +29,7 @@ pub mod mixtures;
 mod problem;
 pub mod report;
 
-pub use mixtures::{INKS, Mixture, MixtureTable};
+pub use mixtures::{INKS, Interpolation, Mixture, MixtureTable};
 pub use problem::{Evaluation, Problem, Relaxation, Settings, logits_of, optimize, softmax, softmax_backward};
 
 use crate::generate::halftone::error_diffuse;

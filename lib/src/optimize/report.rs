@@ -61,6 +61,10 @@ pub struct Summary {
     /// ([`super::MixtureTable::refined`]); 0, in files older than the option, is the table's own.
     #[serde(default)]
     pub naive_steps: u32,
+    /// What the finer grid interpolates ([`super::Interpolation::name`]); absent where the
+    /// baseline used the table's own grid or the file is older than the option ("appearance").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub naive_interpolation: Option<String>,
     pub materials: String,
     pub face: String,
     pub depth_mm: f64,
