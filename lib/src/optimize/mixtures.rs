@@ -210,13 +210,23 @@ impl MixtureTable {
             self.mixtures.iter().map(|m| (grid_counts(&m.fractions, self.steps), m)).collect();
         let mut mixtures = Vec::new();
         for fractions in simplex_grid(steps) {
-            let mut value = [0.0; CHANNELS];
-            let mut variance = [0.0; CHANNELS];
-            for (counts, weight) in kuhn_vertices(&fractions, self.steps) {
+            let vertices = kuhn_vertices(&fractions, self.steps);
+            let mut found = Vec::with_capacity(vertices.len());
+            for (counts, weight) in vertices {
                 let m = measured.get(&counts).ok_or_else(|| {
                     let at = counts.map(|c| c as f64 / self.steps as f64);
                     Error::format(path, format!("the grid's mixture {at:?} is missing: cannot interpolate"))
                 })?;
+                found.push((*m, weight));
+            }
+            // A measured mixture is copied, not sent through the space and back (K/S would round).
+            if let [(m, _)] = found[..] {
+                mixtures.push(m.clone());
+                continue;
+            }
+            let mut value = [0.0; CHANNELS];
+            let mut variance = [0.0; CHANNELS];
+            for (m, weight) in found {
                 for c in 0..CHANNELS {
                     let (v, slope) = space.forward(m.appearance[c]);
                     value[c] += weight * v;
@@ -422,7 +432,9 @@ mod tests {
     fn refining_keeps_the_measured_mixtures_and_is_exact_for_affine_appearance() {
         let table = affine_table(4);
         let path = Path::new("table.json");
-        assert_eq!(table.refined(4, Interpolation::Appearance, path).unwrap(), table);
+        for space in [Interpolation::Appearance, Interpolation::KubelkaMunk] {
+            assert_eq!(table.refined(4, space, path).unwrap(), table);
+        }
         let fine = table.refined(12, Interpolation::Appearance, path).unwrap();
         let exact = affine_table(12);
         assert_eq!(fine.mixtures.len(), 1820); // C(16, 4)
