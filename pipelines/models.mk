@@ -44,7 +44,7 @@ RPNN_TRAINING_DATA := $(foreach s,$(RPNN_TRAINING_SETS),--data $(s))
 # Fine-tuning uses the first two parts (80 volumes).
 RPNN_FINETUNE_DATA := $(foreach s,$(wordlist 1,2,$(RPNN_TRAINING_SETS)),--data $(s))
 
-.PHONY: rpnn-model rpnn-model-resume rpnn-curves rpnn-model-gauss rpnn-model-repnet training-repnets rpnn-heldout rpnn-training-set
+.PHONY: rpnn-print-set rpnn-model-prints rpnn-heldout-prints rpnn-model rpnn-model-resume rpnn-curves rpnn-model-gauss rpnn-model-repnet training-repnets rpnn-heldout rpnn-training-set
 
 ## rpnn-training-set -- the appearance model's training set: 8 parts of 40 volumes in out/training/ (make -j2 for two at once; SCHEDULER=slurm: a job array)
 ifneq ($(SCHEDULER),slurm)
@@ -60,6 +60,25 @@ endif
 
 $(RPNN_TRAINING)/part-%/manifest.json: | build
 	$(BIN)/make-training-set --count $(RPNN_PART_VOLUMES) --first $$(expr $* \* $(RPNN_PART_VOLUMES)) --samples-per-volume $(RPNN_SAMPLES_PER_VOLUME) --spp $(RPNN_SPP) --seed 1 --quiet -o $(@D)
+
+# Prints (issue 15): RPNN_PRINT_PARTS parts of RPNN_PART_VOLUMES volumes of the generator's
+# `print` kind alone (lib/src/generate/training.rs: a white slab of 4-10 mm with a halftoned colour
+# layer 0.1-1.5 mm deep whose coverage may change with depth, the faces optimize-print makes), seed 1
+# at indices from 2000 (no other part's); and 16 held-out prints (seed 2, indices from 3000) at the
+# held-out set's spp. None of optimize-print's targets is drawn: the designs are the generator's.
+RPNN_PRINT_PARTS ?= 2
+RPNN_PRINT_OPTIONS := {"print_share": 1, "pattern_share": 0, "textured_slab_share": 0, "wall_share": 0, "max_voxels": 4000000}
+RPNN_PRINT_SETS := $(addprefix $(RPNN_TRAINING)/,$(shell seq -f 'prints-%02g' 0 $$(( $(RPNN_PRINT_PARTS) - 1 ))))
+RPNN_HELDOUT_PRINTS := out/heldout-prints
+
+## rpnn-print-set -- the print parts of the training set: out/training/prints-*/ (make -j2 for two at once)
+rpnn-print-set: $(addsuffix /manifest.json,$(RPNN_PRINT_SETS))
+
+$(RPNN_TRAINING)/prints-%/manifest.json: | build
+	$(BIN)/make-training-set --count $(RPNN_PART_VOLUMES) --first $$(expr 2000 + $* \* $(RPNN_PART_VOLUMES)) --samples-per-volume $(RPNN_SAMPLES_PER_VOLUME) --spp $(RPNN_SPP) --seed 1 --options '$(RPNN_PRINT_OPTIONS)' --quiet -o $(@D)
+
+$(RPNN_HELDOUT_PRINTS)/manifest.json: | build
+	$(BIN)/make-training-set --count 16 --seed 2 --first 3000 --samples-per-volume 600 --spp $(RPNN_HELDOUT_SPP) --options '$(RPNN_PRINT_OPTIONS)' --quiet -o $(RPNN_HELDOUT_PRINTS)
 
 # m34 from the reference initialisation: box stencils, the RPNN_LOSS loss, Adam at 1e-3 falling on
 # a cosine to 1e-5 over RPNN_EPOCHS epochs; then its learning curves. An interrupted run continues
@@ -102,6 +121,23 @@ rpnn-curves-cycle2: | build
 ## rpnn-curves -- the learning curves of data/models/m34: docs/images/m34-learning-curves.png
 rpnn-curves: | build
 	$(BIN)/picture curves --log $(RPNN_MODEL_CYCLE1)/log.jsonl --y train_rmse,validation_rmse,train_de2000,validation_de2000 -o docs/images/m34-learning-curves.png
+
+# m34-cycle2 fine-tuned on prints too (issue 15: it was 4.7 ΔE2000 from Monte Carlo on the
+# optimiser's prints, 10-15 % too dark, though 2.2 on the held-out set): the first
+# RPNN_PRINTS_GENERIC_PARTS parts of the training set and the print parts, FINETUNE_EPOCHS epochs
+# from FINETUNE_LR down a cosine, scored on the held-out set after every epoch.
+RPNN_PRINTS_GENERIC_PARTS ?= 4
+RPNN_MODEL_PRINTS ?= data/models/m34-prints
+RPNN_PRINTS_DATA := $(foreach s,$(wordlist 1,$(RPNN_PRINTS_GENERIC_PARTS),$(RPNN_TRAINING_SETS)) $(RPNN_PRINT_SETS),--data $(s))
+
+## rpnn-model-prints -- m34-cycle2 fine-tuned on the training set's print parts as well: data/models/m34-prints
+rpnn-model-prints: $(addsuffix /manifest.json,$(wordlist 1,$(RPNN_PRINTS_GENERIC_PARTS),$(RPNN_TRAINING_SETS)) $(RPNN_PRINT_SETS)) $(RPNN_HELDOUT)/manifest.json | build
+	$(BIN)/train-rpnn $(RPNN_PRINTS_DATA) --loss $(RPNN_LOSS) --init $(RPNN_MODEL_CYCLE2) --learning-rate $(FINETUNE_LR) --epochs $(FINETUNE_EPOCHS) --cosine-epochs $(FINETUNE_EPOCHS) --seed 3 --heldout $(RPNN_HELDOUT) --quiet -o $(RPNN_MODEL_PRINTS)
+
+## rpnn-heldout-prints -- the models' error on 16 held-out prints against Monte Carlo
+rpnn-heldout-prints: $(RPNN_HELDOUT_PRINTS)/manifest.json | build
+	$(call heldout-eval,$(RPNN_MODEL_CYCLE2),box,$(RPNN_HELDOUT_PRINTS))
+	$(call heldout-eval,$(RPNN_MODEL_PRINTS),box,$(RPNN_HELDOUT_PRINTS))
 
 ## rpnn-model-gauss -- m34 fine-tuned on the training set's Gaussian stencils: data/models/m34-gauss
 rpnn-model-gauss: rpnn-training-set | build
@@ -146,10 +182,11 @@ $(RPNN_HELDOUT)/manifest.json: | build
 
 ## rpnn-heldout -- the models' error on 24 held-out volumes (another seed) against Monte Carlo
 # Each score is written to $(RPNN_HELDOUT)/eval-<model folder>-<stencils>.json.
-heldout-eval = test ! -f $(1)/weights.safetensors || $(BIN)/eval-rpnn --data $(RPNN_HELDOUT) --model $(1) --source $(2) --json $(RPNN_HELDOUT)/eval-$(notdir $(1))-$(2).json --quiet
+heldout-eval = test ! -f $(1)/weights.safetensors || $(BIN)/eval-rpnn --data $(or $(3),$(RPNN_HELDOUT)) --model $(1) --source $(2) --json $(or $(3),$(RPNN_HELDOUT))/eval-$(notdir $(1))-$(2).json --quiet
 rpnn-heldout: $(RPNN_HELDOUT)/manifest.json | build
 	$(call heldout-eval,$(RPNN_MODEL_CYCLE1),box)
 	$(call heldout-eval,$(RPNN_MODEL),box)
+	$(call heldout-eval,$(RPNN_MODEL_PRINTS),box)
 	$(call heldout-eval,$(RPNN_MODEL),gauss)
 	$(call heldout-eval,$(RPNN_MODEL_GAUSS),gauss)
 	$(call heldout-eval,$(RPNN_MODEL_GAUSS),box)

@@ -21,7 +21,10 @@ use std::path::PathBuf;
 /// halftoned, through a top layer 0.05 mm deep to the full thickness over a backing); thin walls
 /// (15 %: 0.2–2 mm, coloured through, on a touching block of black, white or a full ink, or
 /// free-standing); full-depth stripe, checker and blob patterns of the five materials (20 %).
-/// The manifest's `colour` names each one's kind and design (e.g. `face:strokes`).
+/// A fifth kind, prints, is off by default (`print_share`, `make rpnn-print-set` sets it to 1): a
+/// white slab of 4–10 mm, 1.5–3.5 mm thick, whose face carries a halftoned colour layer 0.1–1.5 mm
+/// deep that may change with depth, as optimize-print's prints do. The manifest's `colour` names
+/// each one's kind and design (e.g. `face:strokes`, `print:mosaic>gradient`).
 ///
 /// Writes, for each volume <id> = train-<index>: DIR/volumes/<id>.npy with its .json sidecar (whose
 /// `generator` field holds the options and what was drawn), DIR/<id>_positions.npy (K, 3) int32

@@ -12,6 +12,11 @@ const PALETTE: [(u8, [f64; 4]); 5] = [
     (BLACK, [0.0, 0.0, 0.0, 1.0]),
 ];
 
+/// The coverage that halftones to `material` alone (white: none), if it is a printing material.
+pub fn coverage_of(material: u8) -> Option<[f64; 4]> {
+    PALETTE.iter().find(|entry| entry.0 == material).map(|entry| entry.1)
+}
+
 /// Half of the error goes to the voxels after this one in its z layer: Floyd–Steinberg,
 /// (dy, dx) in scan direction with weights out of 16.
 const FLOYD_STEINBERG: [([isize; 2], f64); 4] = [([0, 1], 7.0), ([1, -1], 3.0), ([1, 0], 5.0), ([1, 1], 1.0)];

@@ -26,6 +26,13 @@
 //!   thickness (mostly halftoned tints, images and gradients), backed, touching, by a block of
 //!   black, white or a full ink, so that light through the wall meets the backing; in
 //!   1 − `wall_backing_share` of the walls free-standing, seen from both sides;
+//! - **prints** (`print_share`, 0 % by default; the set's `prints` parts): the face of a print as
+//!   `optimize-print` prepares it. A white slab 1.5–3.5 mm thick with sides of 4–10 mm (the size of
+//!   the tile the optimiser is judged on), whose low face carries a colour layer 0.1–1.5 mm deep:
+//!   a design's coverage (an image, a gradient, patches, a tint, …; materials become their own
+//!   coverage), which in `PRINT_GRADED_SHARE` of them changes linearly with depth into a second
+//!   design's, halftoned depth layer by depth layer as the optimiser's prints are. Mostly across
+//!   z (a print's top face, where the optimiser works by default);
 //! - **patterns** (`pattern_share`, 20 %): an axis-aligned box whose 2D pattern of the five
 //!   materials (random stripes, checkers or Voronoi blobs) runs through the whole depth along one
 //!   axis, like the thesis's slabs.
@@ -34,12 +41,13 @@
 //! printer's voxel size; a draw of more than `max_voxels` voxels (a large rotated form) is drawn
 //! again from the same stream. **The five test volumes never come out**: a draw whose array shape
 //! equals one of theirs ([`test_shapes`]) is redrawn (the next `attempt`), so no training volume
-//! can equal a test volume. A draw that shows a single material (a textured slab: on its textured
+//! can equal a test volume. No image, target or print of `optimize-print`'s is drawn either: prints'
+//! designs are the generator's own random ones. A draw that shows a single material (a textured slab: on its textured
 //! face) is redrawn too. Only +, −, ×, ÷ and √ are used (waves are the piecewise-polynomial
 //! `wave`, no `sin`), which are correctly rounded everywhere, so a seed gives the same volumes on
 //! every platform.
 
-use super::halftone::{depth_layers, error_diffuse};
+use super::halftone::{coverage_of, depth_layers, error_diffuse};
 use super::{Generator, check_length};
 use super::{dot, smoothstep, wave};
 use crate::materials::{AIR, BLACK, CYAN, MAGENTA, WHITE, YELLOW};
@@ -93,6 +101,22 @@ const WALL_DESIGNS: [(&str, f64); 8] = [
     ("strokes", 0.5),
 ];
 
+/// Relative frequencies of a print's designs: mostly the smooth and photographic kinds a target
+/// image has.
+const PRINT_DESIGNS: [(&str, f64); 8] = [
+    ("image", 4.0),
+    ("gradient", 1.5),
+    ("tint", 1.0),
+    ("patches", 1.0),
+    ("edge", 0.5),
+    ("checker", 0.5),
+    ("stripes", 0.5),
+    ("strokes", 0.5),
+];
+
+/// Share of prints whose coverage changes with depth (the optimiser's prints do).
+const PRINT_GRADED_SHARE: f64 = 0.5;
+
 /// Options of the training-set generator; serialised into each volume's sidecar `generator` field.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -126,12 +150,20 @@ pub struct TrainingOptions {
     /// Range of the spatial frequencies of a random colour image in cycles per mm (its waves; a
     /// mosaic's cells are one period wide).
     pub image_frequency: [f64; 2],
+    /// Range of a print's two long sides in mm.
+    pub print_mm: [f64; 2],
+    /// Range of a print's thickness in mm.
+    pub print_thickness_mm: [f64; 2],
+    /// Range of the depth of a print's colour layer in mm (capped at its thickness).
+    pub print_layer_mm: [f64; 2],
     /// Share of full-depth pattern volumes.
     pub pattern_share: f64,
     /// Share of textured slabs.
     pub textured_slab_share: f64,
-    /// Share of thin walls; the share the three leave is that of the shells.
+    /// Share of thin walls.
     pub wall_share: f64,
+    /// Share of prints; the share the four leave is that of the shells.
+    pub print_share: f64,
     /// Share of thin walls with a backing block (the others are free-standing).
     pub wall_backing_share: f64,
     /// Share of shell volumes coloured with a random colour image (the others: a smooth field).
@@ -159,9 +191,13 @@ impl Default for TrainingOptions {
             wall_mm: [0.2, 2.0],
             backing_mm: [0.3, 2.0],
             image_frequency: [0.2, 5.0],
+            print_mm: [4.0, 10.0],
+            print_thickness_mm: [1.5, 3.5],
+            print_layer_mm: [0.1, 1.5],
             pattern_share: 0.2,
             textured_slab_share: 0.3,
             wall_share: 0.15,
+            print_share: 0.0,
             wall_backing_share: 0.75,
             image_share: 0.5,
             rotated_share: 0.5,
@@ -186,6 +222,9 @@ impl TrainingOptions {
             ("period_mm", self.period_mm),
             ("wall_mm", self.wall_mm),
             ("backing_mm", self.backing_mm),
+            ("print_mm", self.print_mm),
+            ("print_thickness_mm", self.print_thickness_mm),
+            ("print_layer_mm", self.print_layer_mm),
         ] {
             check_length(&format!("training {what}[0]"), lo)?;
             check_length(&format!("training {what}[1]"), hi)?;
@@ -199,16 +238,16 @@ impl TrainingOptions {
                 "training image_frequency is [{lo}, {hi}]: give two positive frequencies (cycles/mm), low first"
             )));
         }
-        if self.size_mm[1] > 20.0 {
-            return Err(Error::invalid(format!(
-                "training size_mm up to {} mm is too large (at most 20)",
-                self.size_mm[1]
-            )));
+        for (what, [_, hi]) in [("size_mm", self.size_mm), ("print_mm", self.print_mm)] {
+            if hi > 20.0 {
+                return Err(Error::invalid(format!("training {what} up to {hi} mm is too large (at most 20)")));
+            }
         }
         for (what, share) in [
             ("pattern_share", self.pattern_share),
             ("textured_slab_share", self.textured_slab_share),
             ("wall_share", self.wall_share),
+            ("print_share", self.print_share),
             ("wall_backing_share", self.wall_backing_share),
             ("image_share", self.image_share),
             ("rotated_share", self.rotated_share),
@@ -218,10 +257,11 @@ impl TrainingOptions {
                 return Err(Error::invalid(format!("training {what} must lie in [0, 1], got {share}")));
             }
         }
-        let kinds = self.pattern_share + self.textured_slab_share + self.wall_share;
+        let kinds = self.pattern_share + self.textured_slab_share + self.wall_share + self.print_share;
         if kinds > 1.0 {
             return Err(Error::invalid(format!(
-                "training pattern_share + textured_slab_share + wall_share is {kinds}: at most 1 (shells take the rest)"
+                "training pattern_share + textured_slab_share + wall_share + print_share is {kinds}: at most 1 \
+                 (shells take the rest)"
             )));
         }
         if self.max_voxels == 0 {
@@ -356,6 +396,16 @@ pub struct Wall {
     pub design: Design,
 }
 
+/// A print's colour ([`Form::Slab`], axis-aligned, white): the coverage of `face` at its local
+/// low face, changing linearly with depth into that of `deep` (none: `face`'s throughout) at
+/// `depth_mm`, the bottom of the colour layer; halftoned, with white below.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Print {
+    pub depth_mm: f64,
+    pub face: Design,
+    pub deep: Option<Design>,
+}
+
 /// How the volume is coloured.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "colour", rename_all = "lowercase")]
@@ -372,6 +422,7 @@ pub enum Colour {
     Face(Face),
     /// A thin wall, with or without a backing block ([`Form::Wall`], axis-aligned).
     Wall(Wall),
+    Print(Print),
 }
 
 impl Colour {
@@ -384,6 +435,8 @@ impl Colour {
             Colour::Pattern(p) => format!("pattern:{}", p.kind),
             Colour::Face(f) => format!("face:{}", f.design.name()),
             Colour::Wall(w) => format!("wall:{}", w.design.name()),
+            Colour::Print(Print { face, deep: None, .. }) => format!("print:{}", face.name()),
+            Colour::Print(Print { face, deep: Some(deep), .. }) => format!("print:{}>{}", face.name(), deep.name()),
         }
     }
 }
@@ -634,6 +687,8 @@ fn draw_plan(o: &TrainingOptions, rng: &mut Pcg32) -> Plan {
         draw_textured_slab(o, rng)
     } else if kind < o.pattern_share + o.textured_slab_share + o.wall_share {
         draw_wall(o, rng)
+    } else if kind < o.pattern_share + o.textured_slab_share + o.wall_share + o.print_share {
+        draw_print(o, rng)
     } else {
         draw_shell(o, rng)
     }
@@ -714,6 +769,33 @@ fn draw_wall(o: &TrainingOptions, rng: &mut Pcg32) -> Plan {
         rotated: false,
         rotation,
         colour: Colour::Wall(Wall { backing, design }),
+    }
+}
+
+/// A print's face: a white slab whose low face carries a colour layer, mostly across z.
+fn draw_print(o: &TrainingOptions, rng: &mut Pcg32) -> Plan {
+    let thickness = rng.range(o.print_thickness_mm[0], o.print_thickness_mm[1]);
+    let sides_mm = [thickness, rng.range(o.print_mm[0], o.print_mm[1]), rng.range(o.print_mm[0], o.print_mm[1])];
+    let axis = [0, 0, 1, 2][(rng.next_u32() % 4) as usize];
+    let rotation = axis_permutation_reversed(axis, rng.uniform() < 0.5);
+    let top = o.print_layer_mm[1].min(thickness);
+    let low = o.print_layer_mm[0].min(top);
+    let depth_mm = rng.range(low, top);
+    let half = [sides_mm[1] / 2.0, sides_mm[2] / 2.0];
+    let stroke_mm = coarse_voxel_across(axis);
+    let kind = pick(rng, &PRINT_DESIGNS);
+    let face = draw_design(o, rng, kind, half, stroke_mm);
+    let deep = if rng.uniform() < PRINT_GRADED_SHARE {
+        let kind = pick(rng, &PRINT_DESIGNS);
+        Some(draw_design(o, rng, kind, half, stroke_mm))
+    } else {
+        None
+    };
+    Plan {
+        form: Form::Slab { sides_mm },
+        rotated: false,
+        rotation,
+        colour: Colour::Print(Print { depth_mm, face, deep }),
     }
 }
 
@@ -1290,6 +1372,11 @@ fn voxelise(o: &TrainingOptions, plan: Plan, attempt: u32) -> (Item, Volume, usi
                 Layer { rotation: &rotation, thickness_mm: 2.0 * form.half_extent()[0], depth_mm: face.depth_mm };
             Some(paint_layer(shape, &mut labels, &layer, face.backing, &face.design, &position))
         }
+        Colour::Print(print) => {
+            let layer =
+                Layer { rotation: &rotation, thickness_mm: 2.0 * form.half_extent()[0], depth_mm: print.depth_mm };
+            Some(paint_print(shape, &mut labels, &layer, print, &position))
+        }
         Colour::Wall(wall) => {
             let Form::Wall { wall_mm, .. } = form else { unreachable!("walls are drawn with their form") };
             let layer = Layer { rotation: &rotation, thickness_mm: 2.0 * form.half_extent()[0], depth_mm: wall_mm };
@@ -1371,6 +1458,66 @@ fn paint_layer(
     }
     let groups = depth_layers(shape, labels, &halftoned);
     let desired = |z, y, x| inks[column([z, y, x])].coverage().expect("only coverage voxels are grouped");
+    error_diffuse(shape, &groups, desired, labels);
+    let mut shown = [false; 256];
+    for (i, &label) in labels.iter().enumerate() {
+        if label != AIR && layer.depth(position(unravel(i))) < outermost {
+            shown[label as usize] = true;
+        }
+    }
+    shown.iter().filter(|&&s| s).count()
+}
+
+/// Colours a print's layer (`layer`, at least the outermost voxel layer): each voxel's coverage
+/// goes linearly from the face design's to the deep design's over the layer's depth, halftoned
+/// depth layer by depth layer; the voxels below stay white. Returns the number of materials on the
+/// outermost voxel layer.
+fn paint_print(
+    shape: [usize; 3],
+    labels: &mut [u8],
+    layer: &Layer,
+    print: &Print,
+    position: &dyn Fn([usize; 3]) -> [f64; 3],
+) -> usize {
+    let [_, ny, nx] = shape;
+    let unravel = |i: usize| [i / (ny * nx), i / nx % ny, i % nx];
+    let plane = in_plane(layer.array_axis());
+    let width = shape[plane[1]];
+    let coverage = |ink: Ink| match ink {
+        Ink::Coverage(c) => c,
+        Ink::Material(m) => coverage_of(m).expect("designs ink with printing materials"),
+    };
+    // Both designs depend on the position in the plane only: one lookup per column.
+    let columns = |design: &Design| -> Vec<[f64; 4]> {
+        let paint = design.painter();
+        (0..shape[plane[0]] * width)
+            .map(|c| {
+                let mut at = [0; 3];
+                at[plane[0]] = c / width;
+                at[plane[1]] = c % width;
+                let p = to_local(layer.rotation, position(at));
+                coverage(paint([p[1], p[2]]))
+            })
+            .collect()
+    };
+    let face = columns(&print.face);
+    let deep = print.deep.as_ref().map(columns);
+    let column = |at: [usize; 3]| at[plane[0]] * width + at[plane[1]];
+    let outermost = voxel_zyx()[layer.array_axis()];
+    let deepest = layer.depth_mm.max(outermost);
+    let coloured: Vec<usize> =
+        (0..labels.len()).filter(|&i| labels[i] != AIR && layer.depth(position(unravel(i))) < deepest).collect();
+    let groups = depth_layers(shape, labels, &coloured);
+    let desired = |z, y, x| {
+        let c = column([z, y, x]);
+        match &deep {
+            None => face[c],
+            Some(deep) => {
+                let s = (layer.depth(position([z, y, x])) / deepest).clamp(0.0, 1.0);
+                std::array::from_fn(|k| (1.0 - s) * face[c][k] + s * deep[c][k])
+            }
+        }
+    };
     error_diffuse(shape, &groups, desired, labels);
     let mut shown = [false; 256];
     for (i, &label) in labels.iter().enumerate() {
@@ -1644,6 +1791,9 @@ mod tests {
             // The kinds' shares add up to more than 1.
             TrainingOptions { pattern_share: 0.5, textured_slab_share: 0.4, wall_share: 0.2, ..Default::default() },
             TrainingOptions { max_voxels: 0, ..Default::default() },
+            TrainingOptions { print_share: 0.4, ..Default::default() },
+            TrainingOptions { print_mm: [4.0, 25.0], ..Default::default() },
+            TrainingOptions { print_layer_mm: [1.5, 0.1], ..Default::default() },
         ];
         for o in bad {
             assert!(build(&o, 0).is_err(), "{o:?}");
@@ -1805,6 +1955,100 @@ mod tests {
             let lo = 0.2 * q.powi(band);
             let share = f.iter().filter(|&&f| f >= lo && f < lo * q).count() as f64 / 4000.0;
             assert!((share - 0.25).abs() < 0.03, "band {band}: {share}");
+        }
+    }
+
+    fn prints() -> TrainingOptions {
+        TrainingOptions {
+            print_mm: [1.2, 1.8],
+            print_thickness_mm: [0.5, 0.8],
+            print_layer_mm: [0.1, 0.4],
+            pattern_share: 0.0,
+            textured_slab_share: 0.0,
+            wall_share: 0.0,
+            print_share: 1.0,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn prints_are_white_slabs_coloured_down_to_their_layer_depth() {
+        let o = prints();
+        let (mut graded, mut across_z) = (0, 0);
+        for i in 0..16 {
+            let tv = build(&o, i).unwrap();
+            let Colour::Print(print) = &tv.item.colour else { panic!("{}: not a print", tv.id) };
+            let Form::Slab { sides_mm } = tv.item.form else { panic!("{}: not a slab", tv.id) };
+            assert!((o.print_thickness_mm[0]..=o.print_thickness_mm[1]).contains(&sides_mm[0]));
+            assert!(sides_mm[1..].iter().all(|s| (o.print_mm[0]..=o.print_mm[1]).contains(s)));
+            assert!((o.print_layer_mm[0]..=o.print_layer_mm[1]).contains(&print.depth_mm));
+            assert!(tv.item.colour.label().starts_with("print:"));
+            graded += usize::from(print.deep.is_some());
+            across_z += usize::from(tv.item.rotation[0][0] != 0.0);
+            let layer = Layer { rotation: &tv.item.rotation, thickness_mm: sides_mm[0], depth_mm: print.depth_mm };
+            let deepest = print.depth_mm.max(voxel_zyx()[layer.array_axis()]);
+            let (mut inked, mut below) = (0, 0);
+            let [_, ny, nx] = tv.volume.shape;
+            let v = voxel_zyx();
+            for (i, &label) in tv.volume.labels.iter().enumerate() {
+                let at = [i / (ny * nx), i / nx % ny, i % nx];
+                if label == AIR {
+                    continue;
+                }
+                let p: [f64; 3] = std::array::from_fn(|a| (at[a] as f64 + 0.5) * v[a] - tv.item.centre_mm[a]);
+                if layer.depth(p) >= deepest {
+                    below += 1;
+                    assert_eq!(label, WHITE, "{}: a voxel below the colour layer is not white", tv.id);
+                } else if label != WHITE {
+                    inked += 1;
+                }
+            }
+            assert!(inked > 0 && below > 0, "{}: inked {inked}, below {below}", tv.id);
+        }
+        assert!(graded > 0 && graded < 16, "{graded} of 16 prints graded");
+        assert!(across_z >= 4, "{across_z} of 16 prints across z");
+    }
+
+    #[test]
+    fn a_graded_print_keeps_each_depths_mean_coverage() {
+        // Cyan at the face turning into magenta at the layer's bottom, 0.5 mm down.
+        let (cyan, magenta) = ([1.0, 0.0, 0.0, 0.0], [0.0, 0.6, 0.0, 0.0]);
+        let print = Print {
+            depth_mm: 0.5,
+            face: Design::Tint { coverage: cyan },
+            deep: Some(Design::Tint { coverage: magenta }),
+        };
+        let plan = Plan {
+            form: Form::Slab { sides_mm: [1.0, 3.0, 3.0] },
+            rotated: false,
+            rotation: axis_permutation_reversed(0, false),
+            colour: Colour::Print(print),
+        };
+        let (item, volume, shown) = voxelise(&TrainingOptions::default(), plan, 0);
+        assert_eq!(shown, 1, "the face is all cyan");
+        let layer = Layer { rotation: &item.rotation, thickness_mm: 1.0, depth_mm: 0.5 };
+        let [nz, ny, nx] = volume.shape;
+        let v = voxel_zyx();
+        let layers: Vec<(f64, Vec<u8>)> = (0..nz)
+            .map(|z| {
+                let p = [(z as f64 + 0.5) * v[0] - item.centre_mm[0], 0.0, 0.0];
+                (layer.depth(p), (0..ny * nx).map(|c| volume.labels[z * ny * nx + c]).filter(|&l| l != AIR).collect())
+            })
+            .filter(|(_, cells): &(f64, Vec<u8>)| !cells.is_empty())
+            .collect();
+        let share = |cells: &[u8], m: u8| cells.iter().filter(|&&l| l == m).count() as f64 / cells.len() as f64;
+        let coloured = layers.iter().filter(|(_, cells)| share(cells, WHITE) < 1.0).count();
+        assert!((17..=20).contains(&coloured), "{coloured} coloured layers of 0.027 mm in a 0.5 mm layer");
+        assert!(layers[coloured..].iter().all(|(_, cells)| share(cells, WHITE) == 1.0), "white below the layer");
+        // Each layer passes half its error on to the next; under the deepest two the white takes
+        // none, so theirs is dropped (as under every halftoned layer) and they are left out.
+        for (depth, cells) in &layers[..coloured - 2] {
+            let s = (depth / 0.5).clamp(0.0, 1.0);
+            for (m, want) in [(CYAN, 1.0 - s), (MAGENTA, 0.6 * s)] {
+                // The error diffusion keeps each depth's mean, but for what it carries between layers.
+                let got = share(cells, m);
+                assert!((got - want).abs() < 0.03, "{depth:.3} mm deep: material {m} {got} against {want}");
+            }
         }
     }
 
