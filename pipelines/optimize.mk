@@ -27,6 +27,10 @@ OPTIMIZE_JUDGE_SPP ?= 1024
 # The naive baseline's grid: empty for the table's own steps (1/4), or N for the table
 # interpolated on steps of 1/N (optimize-print --naive-steps; docs/optimize.md §6).
 OPTIMIZE_NAIVE_STEPS ?=
+# The appearance model the descent differentiates: m34-cycle2 fine-tuned on prints too
+# (`make rpnn-model-prints`), which is 3.97 ΔE2000 from Monte Carlo on the tile's naive print where
+# m34-cycle2 is 4.65 (docs/optimize.md §6). Configs A-C keep RPNN_MODEL.
+OPTIMIZE_MODEL ?= $(RPNN_MODEL_PRINTS)
 OPTIMIZE_OUT ?= $(OUT)/optimize
 OPTIMIZE_CORRECTED_OUT ?= $(OUT)/optimize-corrected
 
@@ -36,7 +40,7 @@ OPTIMIZE_CORRECTED_OUT ?= $(OUT)/optimize-corrected
 optimize-print = $(BIN)/optimize-print --volume $(VOLUME_FILE) --target $(TARGET) --faces $(OPTIMIZE_FACE) --depth-mm $(OPTIMIZE_DEPTH_MM) \
   --iterations $(OPTIMIZE_ITERATIONS) --learning-rate $(OPTIMIZE_LEARNING_RATE) --straight-through $(OPTIMIZE_STRAIGHT_THROUGH) \
   $(if $(OPTIMIZE_NAIVE_STEPS),--naive-steps $(OPTIMIZE_NAIVE_STEPS)) \
-  --model $(RPNN_MODEL) --mixtures $(MIXTURES) --quiet $(2) -o $(1) 2> $(1).log
+  --model $(OPTIMIZE_MODEL) --mixtures $(MIXTURES) --quiet $(2) -o $(1) 2> $(1).log
 # Monte Carlo of the print $(2) of the run in $(1) at its judged voxels, with seed $(3).
 judge-print = $(BIN)/mc-render --volume $(1)/$(2)_discrete_volume.gz --positions $(1)/judged_positions.npy \
   --spp $(OPTIMIZE_JUDGE_SPP) --seed $(3) --quiet -o $(1)/$(2)_mc.npy
