@@ -31,8 +31,9 @@
 //!   the tile the optimiser is judged on), whose low face carries a colour layer 0.1–1.5 mm deep:
 //!   a design's coverage (an image, a gradient, patches, a tint, …; materials become their own
 //!   coverage), which in `PRINT_GRADED_SHARE` of them changes linearly with depth into a second
-//!   design's, halftoned depth layer by depth layer as the optimiser's prints are. Mostly across
-//!   z (a print's top face, where the optimiser works by default);
+//!   design's, halftoned depth layer by depth layer by the error diffusion that also makes the
+//!   optimiser's prints. Mostly across z (a print's top face, where the optimiser works by
+//!   default);
 //! - **patterns** (`pattern_share`, 20 %): an axis-aligned box whose 2D pattern of the five
 //!   materials (random stripes, checkers or Voronoi blobs) runs through the whole depth along one
 //!   axis, like the thesis's slabs.
@@ -41,9 +42,9 @@
 //! printer's voxel size; a draw of more than `max_voxels` voxels (a large rotated form) is drawn
 //! again from the same stream. **The five test volumes never come out**: a draw whose array shape
 //! equals one of theirs ([`test_shapes`]) is redrawn (the next `attempt`), so no training volume
-//! can equal a test volume. No image, target or print of `optimize-print`'s is drawn either: prints'
-//! designs are the generator's own random ones. A draw that shows a single material (a textured slab: on its textured
-//! face) is redrawn too. Only +, −, ×, ÷ and √ are used (waves are the piecewise-polynomial
+//! can equal a test volume. No image, target or print of `optimize-print`'s is drawn either:
+//! prints' designs are the generator's own random ones. A draw that shows a single material (a
+//! textured slab or a print: on its coloured face) is redrawn too. Only +, −, ×, ÷ and √ are used (waves are the piecewise-polynomial
 //! `wave`, no `sin`), which are correctly rounded everywhere, so a seed gives the same volumes on
 //! every platform.
 
