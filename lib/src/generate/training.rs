@@ -1409,6 +1409,42 @@ impl Layer<'_> {
     fn depth(&self, p: [f64; 3]) -> f64 {
         to_local(self.rotation, p)[0] + self.thickness_mm / 2.0
     }
+
+    /// Index of the column across the layer through voxel `at`, in an array of `shape`.
+    fn column(&self, shape: [usize; 3], at: [usize; 3]) -> usize {
+        let plane = in_plane(self.array_axis());
+        at[plane[0]] * shape[plane[1]] + at[plane[1]]
+    }
+
+    /// `design`'s ink on every column across the layer (a design depends on the position in the
+    /// plane only: one lookup per column), indexed by [`Layer::column`].
+    fn column_inks(&self, shape: [usize; 3], design: &Design, position: &dyn Fn([usize; 3]) -> [f64; 3]) -> Vec<Ink> {
+        let plane = in_plane(self.array_axis());
+        let width = shape[plane[1]];
+        let paint = design.painter();
+        (0..shape[plane[0]] * width)
+            .map(|c| {
+                let mut at = [0; 3];
+                at[plane[0]] = c / width;
+                at[plane[1]] = c % width;
+                let p = to_local(self.rotation, position(at));
+                paint([p[1], p[2]])
+            })
+            .collect()
+    }
+
+    /// The number of materials on the outermost voxel layer of the face.
+    fn materials_shown(&self, shape: [usize; 3], labels: &[u8], position: &dyn Fn([usize; 3]) -> [f64; 3]) -> usize {
+        let [_, ny, nx] = shape;
+        let outermost = voxel_zyx()[self.array_axis()];
+        let mut shown = [false; 256];
+        for (i, &label) in labels.iter().enumerate() {
+            if label != AIR && self.depth(position([i / (ny * nx), i / nx % ny, i % nx])) < outermost {
+                shown[label as usize] = true;
+            }
+        }
+        shown.iter().filter(|&&s| s).count()
+    }
 }
 
 /// Colours the solid voxels of an axis-aligned slab or wall: those of `layer` (and at least the
@@ -1425,23 +1461,9 @@ fn paint_layer(
 ) -> usize {
     let [_, ny, nx] = shape;
     let unravel = |i: usize| [i / (ny * nx), i / nx % ny, i % nx];
-    let thin = layer.array_axis();
-    let plane = in_plane(thin);
-    let width = shape[plane[1]];
-    // The design depends on the position in the plane only: one lookup per column across the form.
-    let paint = design.painter();
-    let inks: Vec<Ink> = (0..shape[plane[0]] * width)
-        .map(|c| {
-            let mut at = [0; 3];
-            at[plane[0]] = c / width;
-            at[plane[1]] = c % width;
-            let p = to_local(layer.rotation, position(at));
-            paint([p[1], p[2]])
-        })
-        .collect();
-    let column = |at: [usize; 3]| at[plane[0]] * width + at[plane[1]];
+    let inks = layer.column_inks(shape, design, position);
     // A voxel centre lies less than one voxel below the face exactly in the outermost layer.
-    let outermost = voxel_zyx()[thin];
+    let outermost = voxel_zyx()[layer.array_axis()];
     let deepest = layer.depth_mm.max(outermost);
     let mut halftoned = Vec::new();
     for (i, label) in labels.iter_mut().enumerate() {
@@ -1451,22 +1473,16 @@ fn paint_layer(
         let at = unravel(i);
         match backing {
             Some(m) if layer.depth(position(at)) >= deepest => *label = m,
-            _ => match inks[column(at)] {
+            _ => match inks[layer.column(shape, at)] {
                 Ink::Material(m) => *label = m,
                 Ink::Coverage(_) => halftoned.push(i),
             },
         }
     }
     let groups = depth_layers(shape, labels, &halftoned);
-    let desired = |z, y, x| inks[column([z, y, x])].coverage().expect("only coverage voxels are grouped");
+    let desired = |z, y, x| inks[layer.column(shape, [z, y, x])].coverage().expect("only coverage voxels are grouped");
     error_diffuse(shape, &groups, desired, labels);
-    let mut shown = [false; 256];
-    for (i, &label) in labels.iter().enumerate() {
-        if label != AIR && layer.depth(position(unravel(i))) < outermost {
-            shown[label as usize] = true;
-        }
-    }
-    shown.iter().filter(|&&s| s).count()
+    layer.materials_shown(shape, labels, position)
 }
 
 /// Colours a print's layer (`layer`, at least the outermost voxel layer): each voxel's coverage
@@ -1482,35 +1498,21 @@ fn paint_print(
 ) -> usize {
     let [_, ny, nx] = shape;
     let unravel = |i: usize| [i / (ny * nx), i / nx % ny, i % nx];
-    let plane = in_plane(layer.array_axis());
-    let width = shape[plane[1]];
     let coverage = |ink: Ink| match ink {
         Ink::Coverage(c) => c,
         Ink::Material(m) => coverage_of(m).expect("designs ink with printing materials"),
     };
-    // Both designs depend on the position in the plane only: one lookup per column.
     let columns = |design: &Design| -> Vec<[f64; 4]> {
-        let paint = design.painter();
-        (0..shape[plane[0]] * width)
-            .map(|c| {
-                let mut at = [0; 3];
-                at[plane[0]] = c / width;
-                at[plane[1]] = c % width;
-                let p = to_local(layer.rotation, position(at));
-                coverage(paint([p[1], p[2]]))
-            })
-            .collect()
+        layer.column_inks(shape, design, position).into_iter().map(coverage).collect()
     };
     let face = columns(&print.face);
     let deep = print.deep.as_ref().map(columns);
-    let column = |at: [usize; 3]| at[plane[0]] * width + at[plane[1]];
-    let outermost = voxel_zyx()[layer.array_axis()];
-    let deepest = layer.depth_mm.max(outermost);
+    let deepest = layer.depth_mm.max(voxel_zyx()[layer.array_axis()]);
     let coloured: Vec<usize> =
         (0..labels.len()).filter(|&i| labels[i] != AIR && layer.depth(position(unravel(i))) < deepest).collect();
     let groups = depth_layers(shape, labels, &coloured);
     let desired = |z, y, x| {
-        let c = column([z, y, x]);
+        let c = layer.column(shape, [z, y, x]);
         match &deep {
             None => face[c],
             Some(deep) => {
@@ -1520,13 +1522,7 @@ fn paint_print(
         }
     };
     error_diffuse(shape, &groups, desired, labels);
-    let mut shown = [false; 256];
-    for (i, &label) in labels.iter().enumerate() {
-        if label != AIR && layer.depth(position(unravel(i))) < outermost {
-            shown[label as usize] = true;
-        }
-    }
-    shown.iter().filter(|&&s| s).count()
+    layer.materials_shown(shape, labels, position)
 }
 
 /// A pattern across `axis` of a box of `sides_mm`; cells are at most half the box's sides, so that
