@@ -434,7 +434,8 @@ fn fine_tuning_sources_match_the_pipeline_stencils() {
 }
 
 /// eval-rpnn's per-volume errors equal those of the pipeline's own path (query-stencils box +
-/// rpnn-predict) against the set's ground truth, and its noise term is sqrt(mean(stderr²)).
+/// rpnn-predict) against the set's ground truth, its noise term is sqrt(mean(stderr²)), and its
+/// --predictions are the pipeline's, volume after volume in the report's order.
 #[test]
 fn eval_rpnn_matches_the_pipeline_path() {
     let tmp = tempfile::tempdir().unwrap();
@@ -443,11 +444,22 @@ fn eval_rpnn_matches_the_pipeline_path() {
     let report_path = t.join("eval.json");
     run_ok(
         env!("CARGO_BIN_EXE_eval-rpnn"),
-        &["--data", s(set()), "--model", s(&model), "--json", s(&report_path), "--quiet"],
+        &[
+            "--data",
+            s(set()),
+            "--model",
+            s(&model),
+            "--json",
+            s(&report_path),
+            "--predictions",
+            s(&t.join("predictions.npy")),
+            "--quiet",
+        ],
     );
     let report: Value = serde_json::from_str(&std::fs::read_to_string(&report_path).unwrap()).unwrap();
     let manifest: Value = serde_json::from_str(&std::fs::read_to_string(set().join("manifest.json")).unwrap()).unwrap();
     let (mut pooled_sq, mut pooled_n) = (0.0f64, 0usize);
+    let mut pipeline_predictions = Vec::new();
     for item in manifest["items"].as_array().unwrap() {
         let id = item["id"].as_str().unwrap();
         let file = |key: &str| set().join(item[key].as_str().unwrap());
@@ -481,9 +493,18 @@ fn eval_rpnn_matches_the_pipeline_path() {
         assert!((row["e_true"].as_f64().unwrap() - e_true).abs() <= 1e-4, "{id}: e_true");
         pooled_sq += sq;
         pooled_n += truth.len();
+        pipeline_predictions.extend(predicted);
     }
     let pooled = (pooled_sq / pooled_n as f64).sqrt();
     assert!((report["pooled"]["rmse"].as_f64().unwrap() - pooled).abs() <= 1e-5 * pooled.max(1e-3), "pooled");
+    let order: Vec<&Value> = report["volumes"].as_array().unwrap().iter().map(|r| &r["id"]).collect();
+    let manifest_order: Vec<&Value> = manifest["items"].as_array().unwrap().iter().map(|i| &i["id"]).collect();
+    assert_eq!(order, manifest_order);
+    let written = printvol::io::npy::read_array::<f32>(&t.join("predictions.npy")).unwrap();
+    assert_eq!(written.shape, [pipeline_predictions.len() / 3, 3]);
+    for (i, (a, b)) in written.data.iter().zip(&pipeline_predictions).enumerate() {
+        assert!((a - b).abs() <= 1e-6 + 1e-5 * b.abs(), "prediction {i}: {a} vs {b}");
+    }
 }
 
 /// --heldout scores every epoch's weights on another set: the last epoch's score is eval-rpnn's

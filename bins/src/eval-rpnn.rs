@@ -3,7 +3,9 @@
 
 use clap::Parser;
 use printvol::Result;
-use printvol::io::json::write_json;
+use printvol::io::atomic::Transaction;
+use printvol::io::json::write_json_in;
+use printvol::io::npy::{Finite, write_array_in};
 use printvol::log::{Log, run_tool_naming};
 use printvol::materials::CHANNELS;
 use printvol::rpnn::dataset::{Dataset, SourceCache, StencilInput};
@@ -46,6 +48,10 @@ struct Args {
     /// Write the JSON report here (atomically).
     #[arg(long, value_name = "OUT.json")]
     json: Option<PathBuf>,
+    /// Write the predictions here (atomically), (voxels, 3) float32 linear RGB: the volumes in the
+    /// report's order, each in the order of its positions (its `<id>_appearance.npy` rows).
+    #[arg(long, value_name = "OUT.npy")]
+    predictions: Option<PathBuf>,
     #[command(flatten)]
     quiet: QuietArg,
 }
@@ -111,9 +117,21 @@ fn run(args: &Args) -> Result<()> {
             cell(&row["e_true"])
         );
     }
+    // Both files or neither.
+    let mut tx = Transaction::new();
     if let Some(path) = &args.json {
-        write_json(path, &report)?;
+        write_json_in(&mut tx, path, &report)?;
     }
+    if let Some(path) = &args.predictions {
+        write_array_in(
+            &mut tx,
+            path,
+            &[scores.prediction.len() / CHANNELS, CHANNELS],
+            &scores.prediction,
+            Finite::Required,
+        )?;
+    }
+    tx.commit()?;
     log.event("done", json!({"pooled": report["pooled"], "volumes": data.volumes.len()}));
     Ok(())
 }

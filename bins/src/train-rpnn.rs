@@ -71,9 +71,11 @@ struct Args {
     /// The cosine schedule's floor [default: 1e-5].
     #[arg(long, value_name = "X", requires = "cosine_epochs")]
     min_learning_rate: Option<f64>,
-    /// Loss per sample: mse (linear values, the reference's), srgb (MSE of sRGB-encoded values) or
-    /// log (squared difference of ln(value + 0.01)) [default: mse].
-    #[arg(long, value_parser = ["mse", "srgb", "log"], value_name = "mse|srgb|log")]
+    /// Loss per sample: mse (linear values, the reference's), srgb (MSE of sRGB-encoded values),
+    /// log (squared difference of ln(value + 0.01)), or relative (squared difference over
+    /// (prediction + 0.01), the weight held in each step: the log loss's weighting without its
+    /// bias towards dark from noisy Monte Carlo targets) [default: mse].
+    #[arg(long, value_parser = ["mse", "srgb", "log", "relative"], value_name = "mse|srgb|log|relative")]
     loss: Option<String>,
     /// Seed of the initial weights and of the shuffles [default: 0].
     #[arg(long, value_name = "N")]

@@ -541,6 +541,9 @@ impl Score {
 pub struct SetScore {
     pub volumes: Vec<Score>,
     pub pooled: Score,
+    /// The predictions, (voxels, 3) linear RGB: the volumes in the dataset's order, each in the
+    /// order of its positions.
+    pub prediction: Vec<f32>,
 }
 
 impl SourceCache<'_> {
@@ -568,8 +571,8 @@ impl SourceCache<'_> {
                 all
             });
         }
-        let pooled = Score::of(Path::new("all volumes"), all_truth, all_prediction, all_stderr.as_deref())?;
-        Ok(SetScore { volumes, pooled })
+        let pooled = Score::of(Path::new("all volumes"), all_truth, all_prediction.clone(), all_stderr.as_deref())?;
+        Ok(SetScore { volumes, pooled, prediction: all_prediction })
     }
 }
 

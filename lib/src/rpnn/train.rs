@@ -52,8 +52,15 @@ pub enum Loss {
     Mse,
     /// (srgb(y) − srgb(t))²: weights dark values up, as the eye (and ΔE2000) does.
     Srgb,
-    /// (ln(y + ε) − ln(t + ε))² with ε = [`LOG_EPSILON`]: a relative error.
+    /// (ln(y + ε) − ln(t + ε))² with ε = [`LOG_EPSILON`]: a relative error. Biased by noisy
+    /// targets: ln is concave, so its minimiser, exp(E[ln(t + ε)]) − ε, lies below E[t], by about
+    /// Var(t) / (2 (t + ε)) (a few per cent at the darkest values of 128-spp targets).
     Log,
+    /// ((y − t) / (ŷ + ε))², ŷ = y held constant in the derivative: the log loss's weighting of
+    /// small errors, but least squares at each step, so the minimiser is E[t] however noisy the
+    /// Monte Carlo targets are (the derivative is not the value's: it is that of the weighted
+    /// squares at the current weights).
+    Relative,
 }
 
 /// The offset of the log loss: a tenth of the darkest printable reflectance's order.
@@ -65,7 +72,8 @@ impl Loss {
             "mse" => Ok(Loss::Mse),
             "srgb" => Ok(Loss::Srgb),
             "log" => Ok(Loss::Log),
-            other => Err(Error::setting("loss", format!("'{other}' is not a loss: give mse, srgb or log"))),
+            "relative" => Ok(Loss::Relative),
+            other => Err(Error::setting("loss", format!("'{other}' is not a loss: give mse, srgb, log or relative"))),
         }
     }
 
@@ -84,6 +92,11 @@ impl Loss {
             Loss::Log => {
                 let e = (y + LOG_EPSILON).ln() - (t + LOG_EPSILON).ln();
                 (e * e, 2.0 * e / (y + LOG_EPSILON))
+            }
+            Loss::Relative => {
+                let w = 1.0 / (y + LOG_EPSILON);
+                let e = (y - t) * w;
+                (e * e, 2.0 * e * w)
             }
         }
     }
@@ -552,6 +565,34 @@ mod tests {
         let dark = Loss::Srgb.value_and_derivative(0.02, 0.01).0;
         let bright = Loss::Srgb.value_and_derivative(0.61, 0.6).0;
         assert!(dark > 5.0 * bright, "{dark} vs {bright}");
+    }
+
+    /// The mean derivative over a noisy target's two equally likely values, at y.
+    fn mean_derivative(loss: Loss, y: f64, (a, b): (f64, f64)) -> f64 {
+        0.5 * (loss.value_and_derivative(y, a).1 + loss.value_and_derivative(y, b).1)
+    }
+
+    #[test]
+    fn the_relative_loss_is_unbiased_by_noisy_targets_where_the_log_loss_is_not() {
+        // A dark value seen through Monte Carlo noise: 0.02 ± 0.015, the mean 0.02.
+        let noisy = (0.005, 0.035);
+        // The relative loss's steps vanish at the mean; the log loss's push below it.
+        assert!(mean_derivative(Loss::Relative, 0.02, noisy).abs() < 1e-12);
+        assert!(mean_derivative(Loss::Log, 0.02, noisy) > 1.0);
+        let (mut lo, mut hi) = (0.0, 0.02);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if mean_derivative(Loss::Log, mid, noisy) > 0.0 { hi = mid } else { lo = mid }
+        }
+        // exp(E[ln(t + ε)]) − ε = sqrt(0.015 · 0.045) − 0.01 = 0.01598: 20 % below the mean.
+        assert!((lo - 0.01598).abs() < 1e-4, "{lo}");
+        // Its small errors are weighted as the log loss's: relative to the value.
+        for (y, t) in [(0.0101, 0.01), (0.505, 0.5)] {
+            let (r, l) = (Loss::Relative.value_and_derivative(y, t).0, Loss::Log.value_and_derivative(y, t).0);
+            assert!((r / l - 1.0).abs() < 0.02, "{r} vs {l}");
+        }
+        assert_eq!(Loss::Relative.value_and_derivative(0.3, 0.3), (0.0, 0.0));
+        assert!(Loss::parse("relative").unwrap() == Loss::Relative && Loss::parse("rel").is_err());
     }
 
     #[test]
