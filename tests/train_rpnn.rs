@@ -484,6 +484,12 @@ fn eval_rpnn_matches_the_pipeline_path() {
         let truth = printvol::io::npy::read_array::<f32>(&file("appearance")).unwrap().data;
         let stderr = printvol::io::npy::read_array::<f32>(&file("stderr")).unwrap().data;
         let sq: f64 = predicted.iter().zip(&truth).map(|(p, t)| (*p as f64 - *t as f64).powi(2)).sum();
+        let signed: Vec<f64> = (0..3)
+            .map(|c| {
+                (c..truth.len()).step_by(3).map(|i| predicted[i] as f64 - truth[i] as f64).sum::<f64>() * 3.0
+                    / truth.len() as f64
+            })
+            .collect();
         let noise = (stderr.iter().map(|e| (*e as f64).powi(2)).sum::<f64>() / stderr.len() as f64).sqrt();
         let row = report["volumes"].as_array().unwrap().iter().find(|r| r["id"] == id).unwrap();
         let rmse = (sq / truth.len() as f64).sqrt();
@@ -491,6 +497,9 @@ fn eval_rpnn_matches_the_pipeline_path() {
         assert!((row["ground_truth_noise_rmse"].as_f64().unwrap() - noise).abs() <= 1e-9 + 1e-6 * noise, "{id}: noise");
         let e_true = (rmse * rmse - noise * noise).max(0.0).sqrt();
         assert!((row["e_true"].as_f64().unwrap() - e_true).abs() <= 1e-4, "{id}: e_true");
+        for (c, m) in signed.iter().enumerate() {
+            assert!((row["mean_error"][c].as_f64().unwrap() - m).abs() <= 1e-5, "{id}: mean error {c}");
+        }
         pooled_sq += sq;
         pooled_n += truth.len();
         pipeline_predictions.extend(predicted);

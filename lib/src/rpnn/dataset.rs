@@ -518,11 +518,23 @@ pub struct Score {
     pub de2000_mean: Option<f64>,
     pub ground_truth_noise_rmse: Option<f64>,
     pub e_true: Option<f64>,
+    /// Mean of prediction − truth per channel (R, G, B), linear: the bias that the RMSE hides
+    /// (a model too dark has it negative). The Monte Carlo noise averages out of it.
+    #[serde(default)]
+    pub mean_error: Option<[f64; CHANNELS]>,
 }
 
 impl Score {
     pub fn of(name: &Path, truth: Vec<f32>, prediction: Vec<f32>, stderr: Option<&[f32]>) -> Result<Score> {
         let values = truth.len();
+        let mut sum = [0f64; CHANNELS];
+        for (t, p) in truth.chunks_exact(CHANNELS).zip(prediction.chunks_exact(CHANNELS)) {
+            for c in 0..CHANNELS {
+                sum[c] += p[c] as f64 - t[c] as f64;
+            }
+        }
+        let voxels = values / CHANNELS;
+        let mean_error = (voxels > 0).then(|| sum.map(|s| s / voxels as f64));
         let errors = Errors::of(name, truth, prediction)?;
         let noise_sq = stderr.map(mean_square_noise);
         Ok(Score {
@@ -532,6 +544,7 @@ impl Score {
             de2000_mean: errors.de2000_mean,
             ground_truth_noise_rmse: noise_sq.map(f64::sqrt),
             e_true: noise_sq.map(|n| noise_free_rmse(errors.rmse, n)),
+            mean_error,
         })
     }
 }
