@@ -225,6 +225,7 @@ fn build_full(root: &Path) -> Full {
         psnr_srgb: None,
         mape: None,
         zero_reference: 0,
+        mean_error: None,
     };
     let representation = MetricsRecord {
         reference: "gauss_stencils.npy".into(),

@@ -193,6 +193,7 @@ mod record_tests {
             psnr_srgb: None,
             mape: None,
             zero_reference: 6,
+            mean_error: Some(-0.5),
         };
         let record = MetricsRecord {
             reference: "a.npy".into(),

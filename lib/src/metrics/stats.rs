@@ -10,6 +10,8 @@ pub struct Accumulator {
     sum_sq: f64,
     sum_sq_srgb: f64,
     sum_ape: f64,
+    /// Σ (prediction − reference).
+    sum_signed: f64,
     /// Elements whose reference is zero: MAPE is undefined there, so they are left out of it
     /// and counted instead.
     pub zero_reference: u64,
@@ -21,6 +23,7 @@ impl Accumulator {
         let d = reference - prediction;
         self.elements += 1;
         self.sum_sq += d * d;
+        self.sum_signed -= d;
         if reference == 0.0 {
             self.zero_reference += 1;
         } else {
@@ -49,6 +52,7 @@ impl Accumulator {
             psnr_srgb: srgb.then(|| psnr(mse_srgb, 1.0)),
             mape: (mape_n > 0).then(|| 100.0 * self.sum_ape / mape_n as f64),
             zero_reference: self.zero_reference,
+            mean_error: Some(self.sum_signed / n),
         }
     }
 }
@@ -103,6 +107,10 @@ pub struct GroupMetrics {
     /// Reference values that are zero (MAPE leaves them out).
     #[serde(rename = "mape_zero_reference")]
     pub zero_reference: u64,
+    /// Mean of prediction − reference: the bias that the RMSE hides (negative: the prediction is
+    /// darker). Noise in the reference averages out of it. `None` in records written before it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mean_error: Option<f64>,
 }
 
 /// A metric that JSON holds as `null` when it was not finite: read back as NaN.
@@ -135,6 +143,8 @@ mod tests {
         assert!((m.mape.unwrap() - 100.0 * (0.5 + 0.25) / 2.0).abs() < 1e-12);
         assert_eq!(m.zero_reference, 1);
         assert_eq!(m.rmse_srgb, None);
+        // (−0.5 + 0.5 + 0.25) / 3: the prediction is lighter on average.
+        assert!((m.mean_error.unwrap() - 0.25 / 3.0).abs() < 1e-15);
     }
 
     #[test]

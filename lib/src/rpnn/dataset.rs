@@ -489,6 +489,9 @@ pub struct Errors {
     pub rmse: f64,
     pub rmse_srgb: Option<f64>,
     pub de2000_mean: Option<f64>,
+    /// Mean of prediction − truth per channel (`None` in records written before it).
+    #[serde(default)]
+    pub mean_error: Option<[f64; CHANNELS]>,
 }
 
 impl Errors {
@@ -500,6 +503,12 @@ impl Errors {
             rmse: report.overall.rmse,
             rmse_srgb: report.overall.rmse_srgb,
             de2000_mean: report.de2000.map(|d| d.mean),
+            mean_error: report
+                .per_channel
+                .iter()
+                .map(|(_, g)| g.mean_error)
+                .collect::<Option<Vec<f64>>>()
+                .and_then(|m| m.try_into().ok()),
         })
     }
 }
@@ -527,14 +536,6 @@ pub struct Score {
 impl Score {
     pub fn of(name: &Path, truth: Vec<f32>, prediction: Vec<f32>, stderr: Option<&[f32]>) -> Result<Score> {
         let values = truth.len();
-        let mut sum = [0f64; CHANNELS];
-        for (t, p) in truth.chunks_exact(CHANNELS).zip(prediction.chunks_exact(CHANNELS)) {
-            for c in 0..CHANNELS {
-                sum[c] += p[c] as f64 - t[c] as f64;
-            }
-        }
-        let voxels = values / CHANNELS;
-        let mean_error = (voxels > 0).then(|| sum.map(|s| s / voxels as f64));
         let errors = Errors::of(name, truth, prediction)?;
         let noise_sq = stderr.map(mean_square_noise);
         Ok(Score {
@@ -544,7 +545,7 @@ impl Score {
             de2000_mean: errors.de2000_mean,
             ground_truth_noise_rmse: noise_sq.map(f64::sqrt),
             e_true: noise_sq.map(|n| noise_free_rmse(errors.rmse, n)),
-            mean_error,
+            mean_error: errors.mean_error,
         })
     }
 }
