@@ -276,7 +276,15 @@ fn all_four_configs_against_numbers_worked_out_here() {
         close(&format!("{key} psnr"), &m["psnr"], -20.0 * rmse.log10(), 1e-6);
         close(&format!("{key} de2000_mean"), &m["de2000_mean"], de, 1e-6);
         assert!(m["de2000_max"].as_f64().unwrap() >= de);
+        for c in 0..3 {
+            let (pv, rv) = (get(p), get(r));
+            let bias =
+                (c..pv.len()).step_by(3).map(|i| pv[i] as f64 - rv[i] as f64).sum::<f64>() * 3.0 / pv.len() as f64;
+            close(&format!("{key} mean_error {c}"), &m["mean_error"][c], bias, 1e-9);
+        }
     }
+    // C − A = −0.1·t − 0.05 < 0 everywhere: C is darker.
+    assert!(j["pairs"]["c_vs_a"]["mean_error"].as_array().unwrap().iter().all(|e| e.as_f64().unwrap() < -0.05));
     // B vs A and C vs A by construction: |B − A| is 0.02 or 0.08 alternately, C − A = −0.1·t − 0.05.
     let b_vs_a = ((0.02f64.powi(2) + 0.08f64.powi(2)) / 2.0).sqrt();
     close("b_vs_a by construction", &j["pairs"]["b_vs_a"]["rmse"], b_vs_a, 1e-6);

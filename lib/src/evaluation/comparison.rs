@@ -49,6 +49,10 @@ pub struct PairMetrics {
     pub psnr_srgb: Option<f64>,
     pub de2000_mean: Option<f64>,
     pub de2000_max: Option<f64>,
+    /// Mean of prediction − reference per channel (R, G, B), linear: a bias (negative: darker)
+    /// that the reference's noise averages out of. `None` in records written before it.
+    #[serde(default)]
+    pub mean_error: Option<[f64; 3]>,
 }
 
 /// Table 5.9 for one volume: the representation network's stencil values against the
@@ -213,6 +217,12 @@ fn pair_metrics(v: &VolumeDir, prediction: Config, reference: Config) -> Result<
         psnr_srgb: finite(report.overall.psnr_srgb),
         de2000_mean: report.de2000.as_ref().map(|d| d.mean),
         de2000_max: report.de2000.as_ref().map(|d| d.max),
+        mean_error: report
+            .per_channel
+            .iter()
+            .map(|(_, g)| g.mean_error)
+            .collect::<Option<Vec<f64>>>()
+            .and_then(|m| m.try_into().ok()),
     })
 }
 
@@ -260,6 +270,11 @@ fn nrmse_breakdown(groups: &BTreeMap<String, GroupMetrics>) -> BTreeMap<String, 
 // ---------------------------------------------------------------------------------------------
 // Markdown
 // ---------------------------------------------------------------------------------------------
+
+/// A signed value per channel, "R, G, B" to four decimals; `–` for none.
+pub fn signed_rgb(x: Option<[f64; 3]>) -> String {
+    x.map_or("–".into(), |e| format!("{:+.4}, {:+.4}, {:+.4}", e[0], e[1], e[2]))
+}
 
 /// Four significant digits, fixed-point where that stays short; `–` for none.
 pub fn num(x: Option<f64>) -> String {
@@ -397,13 +412,13 @@ impl Comparison {
             }
         }
         s += "All pairs (linear RGB; PSNR with range 1; ΔE2000 through XYZ D65 and CIELAB):\n\n";
-        s += "| prediction vs reference | RMSE | RMSE sRGB | PSNR (dB) | PSNR sRGB (dB) | ΔE2000 mean | ΔE2000 max |\n";
-        s += "|---|---|---|---|---|---|---|\n";
+        s += "| prediction vs reference | RMSE | RMSE sRGB | PSNR (dB) | PSNR sRGB (dB) | ΔE2000 mean | ΔE2000 max | mean error R, G, B |\n";
+        s += "|---|---|---|---|---|---|---|---|\n";
         for (p, r) in self.shown_pairs() {
             let _ = match self.pair(p, r) {
                 Some(m) => writeln!(
                     s,
-                    "| {} vs {} | {} | {} | {} | {} | {} | {} |",
+                    "| {} vs {} | {} | {} | {} | {} | {} | {} | {} |",
                     p.label(),
                     r.label(),
                     num(Some(m.rmse)),
@@ -411,9 +426,10 @@ impl Comparison {
                     num(m.psnr),
                     num(m.psnr_srgb),
                     num(m.de2000_mean),
-                    num(m.de2000_max)
+                    num(m.de2000_max),
+                    signed_rgb(m.mean_error)
                 ),
-                None => writeln!(s, "| {} vs {} | not run | | | | | |", p.label(), r.label()),
+                None => writeln!(s, "| {} vs {} | not run | | | | | | |", p.label(), r.label()),
             };
         }
 

@@ -2,7 +2,7 @@
 //! against error per volume and config, the fine-tuned variants beside B and C (where they ran),
 //! the pictures and the settings, from each volume's `compare.json`.
 
-use super::comparison::{Comparison, PAIRS, SPEED_EXPLANATION, equal_error_cells, mib, num, secs};
+use super::comparison::{Comparison, PAIRS, SPEED_EXPLANATION, equal_error_cells, mib, num, secs, signed_rgb};
 use super::{Config, thesis};
 use crate::io::atomic::write_atomically;
 use crate::io::json::read_json;
@@ -244,22 +244,22 @@ pub fn report_markdown(entries: &[VolumeEntry], machine: &Machine) -> String {
 
     // Speed against error
     s += "\n## Speed against error\n\n";
-    s += "| volume | config | wall time (s) | peak memory (MiB) | RMSE vs D | e_true | ΔE2000 mean vs D | D's spp at equal error | speed-up at equal error |\n";
-    s += "|---|---|---|---|---|---|---|---|---|\n";
+    s += "| volume | config | wall time (s) | peak memory (MiB) | RMSE vs D | e_true | ΔE2000 mean vs D | mean error vs D (R, G, B) | D's spp at equal error | speed-up at equal error |\n";
+    s += "|---|---|---|---|---|---|---|---|---|---|\n";
     for e in entries {
         let name = volume_label(&e.name);
         let Some(c) = &e.comparison else {
-            let _ = writeln!(s, "| {name} | – | not run | | | | | | |");
+            let _ = writeln!(s, "| {name} | – | not run | | | | | | | |");
             continue;
         };
         for row in c.speed.iter().filter(|r| c.shown(r.config)) {
             let label = row.config.label();
             if !row.ran {
-                let _ = writeln!(s, "| {name} | {label} | not run | | | | | | |");
+                let _ = writeln!(s, "| {name} | {label} | not run | | | | | | | |");
             } else if row.config == Config::D {
                 let _ = writeln!(
                     s,
-                    "| {name} | D ({} spp) | {} | {} | noise: {} | – | – | {} | 1× |",
+                    "| {name} | D ({} spp) | {} | {} | noise: {} | – | – | – | {} | 1× |",
                     num(row.spp),
                     secs(row.seconds),
                     mib(row.peak_mib),
@@ -268,14 +268,16 @@ pub fn report_markdown(entries: &[VolumeEntry], machine: &Machine) -> String {
                 );
             } else {
                 let [spp, _, speedup] = equal_error_cells(row);
+                let bias = c.pair(row.config, Config::D).and_then(|m| m.mean_error);
                 let _ = writeln!(
                     s,
-                    "| {name} | {label} | {} | {} | {} | {} | {} | {spp} | {speedup} |",
+                    "| {name} | {label} | {} | {} | {} | {} | {} | {} | {spp} | {speedup} |",
                     secs(row.seconds),
                     mib(row.peak_mib),
                     num(row.rmse_vs_d),
                     num(row.e_true),
-                    num(row.de2000_mean_vs_d)
+                    num(row.de2000_mean_vs_d),
+                    signed_rgb(bias)
                 );
             }
         }
