@@ -6,9 +6,10 @@ SPP_full  := 512
 SPP_draft := 16
 SPP ?= $(SPP_$(QUALITY))
 
-# The default appearance model: m34 after its second cosine cycle (pipelines/models.mk), the lower
-# held-out error of the two (README, "the appearance network").
-RPNN_MODEL ?= data/models/m34-cycle2
+# The default appearance model: m34-cycle2 fine-tuned for 2 epochs with the relative loss, which
+# noisy Monte Carlo targets do not bias dark (pipelines/models.mk): the lowest held-out error of the
+# shipped models (README, "the appearance network").
+RPNN_MODEL ?= data/models/m34-relative
 RPNN_MODEL_GAUSS ?= data/models/m34-gauss
 RPNN_MODEL_REPNET ?= data/models/m34-repnet
 # The appearance network's arithmetic: f32 (the same outputs on every machine) or bf16 (Intel AMX,

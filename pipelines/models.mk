@@ -14,8 +14,9 @@
 #   model saw), against its Monte Carlo ground truth (eval-rpnn).
 
 RPNN_TRAINING := out/training
-# m34's first cycle from the reference initialisation; the second cycle starts from it and is the
-# default RPNN_MODEL (configs.mk), from which the fine-tuned variants start.
+# m34's first cycle from the reference initialisation; the second cycle starts from it, and the
+# fine-tuned variants (relative loss: the default RPNN_MODEL of configs.mk; Gaussian and
+# representation-network stencils; prints) start from the second.
 RPNN_MODEL_CYCLE1 := data/models/m34
 RPNN_HELDOUT := out/heldout
 TRAINING_REPNETS := out/training-repnets-$(REPRESENTATION)
@@ -44,7 +45,7 @@ RPNN_TRAINING_DATA := $(foreach s,$(RPNN_TRAINING_SETS),--data $(s))
 # Fine-tuning uses the first two parts (80 volumes).
 RPNN_FINETUNE_DATA := $(foreach s,$(wordlist 1,2,$(RPNN_TRAINING_SETS)),--data $(s))
 
-.PHONY: rpnn-print-set rpnn-model-prints rpnn-heldout-prints rpnn-model rpnn-model-resume rpnn-curves rpnn-model-gauss rpnn-model-repnet training-repnets rpnn-heldout rpnn-training-set
+.PHONY: rpnn-model-relative rpnn-print-set rpnn-model-prints rpnn-heldout-prints rpnn-model rpnn-model-resume rpnn-curves rpnn-model-gauss rpnn-model-repnet training-repnets rpnn-heldout rpnn-training-set
 
 ## rpnn-training-set -- the appearance model's training set: 8 parts of 40 volumes in out/training/ (make -j2 for two at once; SCHEDULER=slurm: a job array)
 ifneq ($(SCHEDULER),slurm)
@@ -134,6 +135,18 @@ RPNN_PRINTS_DATA := $(foreach s,$(wordlist 1,$(RPNN_PRINTS_GENERIC_PARTS),$(RPNN
 rpnn-model-prints: $(addsuffix /manifest.json,$(wordlist 1,$(RPNN_PRINTS_GENERIC_PARTS),$(RPNN_TRAINING_SETS)) $(RPNN_PRINT_SETS)) $(RPNN_HELDOUT)/manifest.json | build
 	$(BIN)/train-rpnn $(RPNN_PRINTS_DATA) --loss $(RPNN_LOSS) --init $(RPNN_MODEL_CYCLE2) --learning-rate $(FINETUNE_LR) --epochs $(FINETUNE_EPOCHS) --cosine-epochs $(FINETUNE_EPOCHS) --seed 3 --heldout $(RPNN_HELDOUT) --quiet -o $(RPNN_MODEL_PRINTS)
 
+# m34-cycle2 fine-tuned with the relative loss (train-rpnn --loss relative: the log loss's relative
+# weighting as least squares at each step's weights, so the 128-spp targets' noise does not pull
+# the dark values down as the log loss's concavity does), 2 epochs from 1e-4 on a cosine, all the
+# volumes, seed 4. About 22 min on the 2-core machines. The control, the same run with the log loss,
+# is `make rpnn-model-relative RPNN_RELATIVE_LOSS=log RPNN_MODEL_RELATIVE=out/models/m34-log-control`.
+RPNN_MODEL_RELATIVE ?= data/models/m34-relative
+RPNN_RELATIVE_LOSS ?= relative
+RPNN_RELATIVE_EPOCHS ?= 2
+## rpnn-model-relative -- m34-cycle2 fine-tuned with the relative loss: data/models/m34-relative (the default model)
+rpnn-model-relative: rpnn-training-set $(RPNN_HELDOUT)/manifest.json | build
+	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --loss $(RPNN_RELATIVE_LOSS) --init $(RPNN_MODEL_CYCLE2) --learning-rate $(FINETUNE_LR) --epochs $(RPNN_RELATIVE_EPOCHS) --cosine-epochs $(RPNN_RELATIVE_EPOCHS) --seed 4 --heldout $(RPNN_HELDOUT) --quiet -o $(RPNN_MODEL_RELATIVE)
+
 ## rpnn-heldout-prints -- the models' error on 16 held-out prints against Monte Carlo
 rpnn-heldout-prints: $(RPNN_HELDOUT_PRINTS)/manifest.json | build
 	$(call heldout-eval,$(RPNN_MODEL_CYCLE2),box,$(RPNN_HELDOUT_PRINTS))
@@ -141,7 +154,7 @@ rpnn-heldout-prints: $(RPNN_HELDOUT_PRINTS)/manifest.json | build
 
 ## rpnn-model-gauss -- m34 fine-tuned on the training set's Gaussian stencils: data/models/m34-gauss
 rpnn-model-gauss: rpnn-training-set | build
-	$(BIN)/train-rpnn $(RPNN_FINETUNE_DATA) --loss $(RPNN_LOSS) --source gauss --init $(RPNN_MODEL) --epochs $(FINETUNE_EPOCHS) --learning-rate $(FINETUNE_LR) --seed 1 --quiet -o $(RPNN_MODEL_GAUSS)
+	$(BIN)/train-rpnn $(RPNN_FINETUNE_DATA) --loss $(RPNN_LOSS) --source gauss --init $(RPNN_MODEL_CYCLE2) --epochs $(FINETUNE_EPOCHS) --learning-rate $(FINETUNE_LR) --seed 1 --quiet -o $(RPNN_MODEL_GAUSS)
 
 # A representation per volume of a small subset of the training set (its first RPNN_REPNET_VOLUMES
 # volumes, made again as a set of their own), trained on the voxels its stencils reach (the
@@ -170,7 +183,7 @@ training-repnets: $(RPNN_REPNET_SET)/manifest.json | build
 
 ## rpnn-model-repnet -- m34 fine-tuned on representation-network stencils (trains training-repnets first)
 rpnn-model-repnet: training-repnets | build
-	$(BIN)/train-rpnn --data $(RPNN_REPNET_SET) --loss $(RPNN_LOSS) --source repnet --repnet-models $(TRAINING_REPNETS) --init $(RPNN_MODEL) --epochs $(FINETUNE_EPOCHS) --learning-rate $(FINETUNE_LR) --seed 1 --quiet -o $(RPNN_MODEL_REPNET)
+	$(BIN)/train-rpnn --data $(RPNN_REPNET_SET) --loss $(RPNN_LOSS) --source repnet --repnet-models $(TRAINING_REPNETS) --init $(RPNN_MODEL_CYCLE2) --epochs $(FINETUNE_EPOCHS) --learning-rate $(FINETUNE_LR) --seed 1 --quiet -o $(RPNN_MODEL_REPNET)
 
 # 24 volumes no model saw (another seed), at 4096 spp: the ground truth's own noise (RMSE 0.006)
 # then adds little to a ΔE2000 that eval-rpnn cannot correct for it (at 256 spp its RMSE of 0.024
@@ -185,6 +198,7 @@ $(RPNN_HELDOUT)/manifest.json: | build
 heldout-eval = test ! -f $(1)/weights.safetensors || $(BIN)/eval-rpnn --data $(or $(3),$(RPNN_HELDOUT)) --model $(1) --source $(2) --json $(or $(3),$(RPNN_HELDOUT))/eval-$(notdir $(1))-$(2).json --quiet
 rpnn-heldout: $(RPNN_HELDOUT)/manifest.json | build
 	$(call heldout-eval,$(RPNN_MODEL_CYCLE1),box)
+	$(call heldout-eval,$(RPNN_MODEL_CYCLE2),box)
 	$(call heldout-eval,$(RPNN_MODEL),box)
 	$(call heldout-eval,$(RPNN_MODEL_PRINTS),box)
 	$(call heldout-eval,$(RPNN_MODEL),gauss)
