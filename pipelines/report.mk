@@ -55,11 +55,18 @@ $(OUT)/sides.png: $(foreach c,$(SIDES_CONFIGS),$(OUT)/config-$(c)/appearance.npy
 # if any comparison did. Only the first line runs under `make -n` (it calls $(MAKE), which then
 # only prints); the report itself is a separate line so that `make -n report` writes nothing.
 REPORT_FAILED := out/.report-failed
+# D's spp per volume at full quality, as VOLUME=SPP words (a volume not listed gets SPP, 512). The
+# slabs' D runs at 4 096 spp: at 512 its noise alone was 2.6-4.6 ΔE2000, above the 2.5 that the
+# predictions are held to, so it could neither meet nor miss it (README). The sphere's stays at 512
+# (4 096 would take 36 min there).
+REPORT_D_SPP ?= edge=4096 checker=4096 stripes=4096 colorchecker=4096
+REPORT_D_SPP_USED := $(if $(filter full,$(QUALITY)),$(REPORT_D_SPP))
 ## report -- compare for all five volumes and REPORT.md (pictures in docs/report/)
 report: | build
 	@mkdir -p out && rm -f $(REPORT_FAILED); \
 	for v in $(REPORT_VOLUMES); do \
-	  $(MAKE) --no-print-directory compare VOLUME=$$v || echo $$v >> $(REPORT_FAILED); \
+	  spp=$$(for w in $(REPORT_D_SPP_USED); do case $$w in "$$v="*) echo "$${w#*=}";; esac; done); \
+	  $(MAKE) --no-print-directory compare VOLUME=$$v $${spp:+SPP=$$spp} || echo $$v >> $(REPORT_FAILED); \
 	  case " $(SIDES_VOLUMES) " in *" $$v "*) \
 	    $(MAKE) --no-print-directory out/$$v/sides.png VOLUME=$$v || echo $$v >> $(REPORT_FAILED);; \
 	  esac; \
