@@ -217,12 +217,7 @@ fn pair_metrics(v: &VolumeDir, prediction: Config, reference: Config) -> Result<
         psnr_srgb: finite(report.overall.psnr_srgb),
         de2000_mean: report.de2000.as_ref().map(|d| d.mean),
         de2000_max: report.de2000.as_ref().map(|d| d.max),
-        mean_error: report
-            .per_channel
-            .iter()
-            .map(|(_, g)| g.mean_error)
-            .collect::<Option<Vec<f64>>>()
-            .and_then(|m| m.try_into().ok()),
+        mean_error: report.rgb_mean_error(),
     })
 }
 

@@ -76,6 +76,15 @@ pub struct Report {
     pub per_coefficient: Vec<(String, GroupMetrics)>,
 }
 
+impl Report {
+    /// Each colour channel's mean error (prediction − reference), R, G, B; `None` unless the data
+    /// has three channels.
+    pub fn rgb_mean_error(&self) -> Option<[f64; 3]> {
+        let means: Option<Vec<f64>> = self.per_channel.iter().map(|(_, g)| g.mean_error).collect();
+        means?.try_into().ok()
+    }
+}
+
 /// Loads both files and compares them.
 pub fn compare_files(reference: &Path, prediction: &Path, options: &Options) -> Result<Report> {
     let inputs = input::load_pair(reference, prediction)?;

@@ -502,13 +502,8 @@ impl Errors {
         Ok(Errors {
             rmse: report.overall.rmse,
             rmse_srgb: report.overall.rmse_srgb,
-            de2000_mean: report.de2000.map(|d| d.mean),
-            mean_error: report
-                .per_channel
-                .iter()
-                .map(|(_, g)| g.mean_error)
-                .collect::<Option<Vec<f64>>>()
-                .and_then(|m| m.try_into().ok()),
+            de2000_mean: report.de2000.as_ref().map(|d| d.mean),
+            mean_error: report.rgb_mean_error(),
         })
     }
 }
