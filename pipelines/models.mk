@@ -138,7 +138,7 @@ rpnn-model-prints: $(addsuffix /manifest.json,$(wordlist 1,$(RPNN_PRINTS_GENERIC
 # m34-cycle2 fine-tuned with the relative loss (train-rpnn --loss relative: the log loss's relative
 # weighting as least squares at each step's weights, so the 128-spp targets' noise does not pull
 # the dark values down as the log loss's concavity does), 2 epochs from 1e-4 on a cosine, all the
-# volumes, seed 4. About 22 min on the 2-core machines. The control, the same run with the log loss,
+# volumes, seed 4. About 24 min of training on the 2-core AMD EPYC. The control, the same run with the log loss,
 # is `make rpnn-model-relative RPNN_RELATIVE_LOSS=log RPNN_MODEL_RELATIVE=out/models/m34-log-control`.
 RPNN_MODEL_RELATIVE ?= data/models/m34-relative
 RPNN_RELATIVE_LOSS ?= relative
