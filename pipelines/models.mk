@@ -45,7 +45,7 @@ RPNN_TRAINING_DATA := $(foreach s,$(RPNN_TRAINING_SETS),--data $(s))
 # Fine-tuning uses the first two parts (80 volumes).
 RPNN_FINETUNE_DATA := $(foreach s,$(wordlist 1,2,$(RPNN_TRAINING_SETS)),--data $(s))
 
-.PHONY: rpnn-model-relative rpnn-print-set rpnn-model-prints rpnn-heldout-prints rpnn-model rpnn-model-resume rpnn-curves rpnn-model-gauss rpnn-model-repnet training-repnets rpnn-heldout rpnn-training-set
+.PHONY: rpnn-model-relative rpnn-print-set rpnn-model-prints rpnn-model-prints-relative rpnn-heldout-prints rpnn-model rpnn-model-resume rpnn-curves rpnn-model-gauss rpnn-model-repnet training-repnets rpnn-heldout rpnn-training-set
 
 ## rpnn-training-set -- the appearance model's training set: 8 parts of 40 volumes in out/training/ (make -j2 for two at once; SCHEDULER=slurm: a job array)
 ifneq ($(SCHEDULER),slurm)
@@ -147,10 +147,23 @@ RPNN_RELATIVE_EPOCHS ?= 2
 rpnn-model-relative: rpnn-training-set $(RPNN_HELDOUT)/manifest.json | build
 	$(BIN)/train-rpnn $(RPNN_TRAINING_DATA) --loss $(RPNN_RELATIVE_LOSS) --init $(RPNN_MODEL_CYCLE2) --learning-rate $(FINETUNE_LR) --epochs $(RPNN_RELATIVE_EPOCHS) --cosine-epochs $(RPNN_RELATIVE_EPOCHS) --seed 4 --heldout $(RPNN_HELDOUT) --quiet -o $(RPNN_MODEL_RELATIVE)
 
+# m34-relative fine-tuned on prints with the relative loss, as m34-prints was from m34-cycle2 with
+# the log loss (same parts, epochs, rate and seed): m34-prints was still too dark on the
+# optimiser's print (Monte Carlo less prediction +0.019, +0.019, +0.008), the log loss's bias.
+# Measured on 24 December 2026 (36 min beside other jobs, peak 1.6 GiB): held-out prints e_true
+# 0.0173 and ΔE2000 1.79 against m34-prints's 0.0177 and 1.81, the generator's held-out volumes
+# 0.0235 and 2.25 against 0.0238 and 2.27. Too small a gain to ship a fourth model for: not shipped.
+RPNN_MODEL_PRINTS_RELATIVE ?= out/models/m34-prints-relative
+## rpnn-model-prints-relative -- m34-relative fine-tuned on the print parts too, relative loss: out/models/m34-prints-relative (measured, not shipped)
+rpnn-model-prints-relative: $(addsuffix /manifest.json,$(wordlist 1,$(RPNN_PRINTS_GENERIC_PARTS),$(RPNN_TRAINING_SETS)) $(RPNN_PRINT_SETS)) $(RPNN_HELDOUT)/manifest.json | build
+	$(BIN)/train-rpnn $(RPNN_PRINTS_DATA) --loss relative --init $(RPNN_MODEL_RELATIVE) --learning-rate $(FINETUNE_LR) --epochs $(FINETUNE_EPOCHS) --cosine-epochs $(FINETUNE_EPOCHS) --seed 3 --heldout $(RPNN_HELDOUT) --quiet -o $(RPNN_MODEL_PRINTS_RELATIVE)
+
 ## rpnn-heldout-prints -- the models' error on 16 held-out prints against Monte Carlo
 rpnn-heldout-prints: $(RPNN_HELDOUT_PRINTS)/manifest.json | build
 	$(call heldout-eval,$(RPNN_MODEL_CYCLE2),box,$(RPNN_HELDOUT_PRINTS))
 	$(call heldout-eval,$(RPNN_MODEL_PRINTS),box,$(RPNN_HELDOUT_PRINTS))
+	$(call heldout-eval,$(RPNN_MODEL),box,$(RPNN_HELDOUT_PRINTS))
+	$(call heldout-eval,$(RPNN_MODEL_PRINTS_RELATIVE),box,$(RPNN_HELDOUT_PRINTS))
 
 ## rpnn-model-gauss -- m34 fine-tuned on the training set's Gaussian stencils: data/models/m34-gauss
 rpnn-model-gauss: rpnn-training-set | build
@@ -201,6 +214,7 @@ rpnn-heldout: $(RPNN_HELDOUT)/manifest.json | build
 	$(call heldout-eval,$(RPNN_MODEL_CYCLE2),box)
 	$(call heldout-eval,$(RPNN_MODEL),box)
 	$(call heldout-eval,$(RPNN_MODEL_PRINTS),box)
+	$(call heldout-eval,$(RPNN_MODEL_PRINTS_RELATIVE),box)
 	$(call heldout-eval,$(RPNN_MODEL),gauss)
 	$(call heldout-eval,$(RPNN_MODEL_GAUSS),gauss)
 	$(call heldout-eval,$(RPNN_MODEL_GAUSS),box)

@@ -23,6 +23,8 @@ OPTIMIZE_ITERATIONS ?= 24
 OPTIMIZE_LEARNING_RATE ?= 0.8
 OPTIMIZE_JUDGE_STRIDE ?= 1
 OPTIMIZE_STRAIGHT_THROUGH ?= 0
+# Rounds of discrete refinement after the descent (optimize-print --refine; docs/optimize.md §3).
+OPTIMIZE_REFINE ?= 0
 OPTIMIZE_JUDGE_SPP ?= 1024
 # The naive baseline's grid: empty for the table's own steps (1/4), or N for the table
 # interpolated on steps of 1/N (optimize-print --naive-steps; docs/optimize.md §6).
@@ -38,7 +40,7 @@ OPTIMIZE_CORRECTED_OUT ?= $(OUT)/optimize-corrected
 
 # optimize-print into $(1) with the extra arguments $(2), its log beside the folder.
 optimize-print = $(BIN)/optimize-print --volume $(VOLUME_FILE) --target $(TARGET) --faces $(OPTIMIZE_FACE) --depth-mm $(OPTIMIZE_DEPTH_MM) \
-  --iterations $(OPTIMIZE_ITERATIONS) --learning-rate $(OPTIMIZE_LEARNING_RATE) --straight-through $(OPTIMIZE_STRAIGHT_THROUGH) \
+  --iterations $(OPTIMIZE_ITERATIONS) --learning-rate $(OPTIMIZE_LEARNING_RATE) --straight-through $(OPTIMIZE_STRAIGHT_THROUGH) --refine $(OPTIMIZE_REFINE) \
   $(if $(OPTIMIZE_NAIVE_STEPS),--naive-steps $(OPTIMIZE_NAIVE_STEPS)) \
   --model $(OPTIMIZE_MODEL) --mixtures $(MIXTURES) --quiet $(2) -o $(1) 2> $(1).log
 # Monte Carlo of the print $(2) of the run in $(1) at its judged voxels, with seed $(3).

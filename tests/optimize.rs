@@ -89,6 +89,8 @@ fn a_tiny_print_is_optimised_and_judged() {
         "2",
         "--naive-steps",
         "3",
+        "--refine",
+        "2",
         "--quiet",
         "-o",
         out.to_str().unwrap(),
@@ -100,8 +102,15 @@ fn a_tiny_print_is_optimised_and_judged() {
     assert_eq!(summary.variables, 7 * 12 * 24);
     assert_eq!(summary.judged, 6 * 12);
     assert_eq!(summary.naive_steps, 3);
-    assert_eq!(summary.history.len(), 4);
+    // 3 steps and the last point, then the discretised print and 2 rounds of refinement.
+    assert_eq!(summary.history.len(), 4 + 3);
     assert!(summary.history.iter().all(|h| h.loss.is_finite() && h.de2000.is_finite()));
+    assert_eq!(summary.refine_rounds, 2);
+    let rounds = &summary.history[4..];
+    assert!(rounds.iter().all(|h| h.relaxation == "discrete" && h.swaps.is_some()), "{rounds:?}");
+    assert!(rounds.windows(2).all(|w| w[1].loss <= w[0].loss), "{rounds:?}");
+    assert_eq!(summary.predicted_de2000_discretized, Some(rounds[0].de2000));
+    assert_eq!(summary.predicted_de2000_optimized, rounds[2].de2000);
     assert!(summary.predicted_de2000_relaxed <= summary.history[0].de2000 + 1e-9);
     let original = Volume::load(&volume).unwrap();
     for name in ["optimized_discrete_volume.gz", "naive_discrete_volume.gz"] {

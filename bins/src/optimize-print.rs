@@ -7,10 +7,10 @@ use printvol::io::npy;
 use printvol::io::png::{Rgb8, read_rgb_png, write_png};
 use printvol::log::{Log, peak_rss_mib, run_tool_naming};
 use printvol::materials::{BLACK, Materials, WHITE};
-use printvol::optimize::report::{self as files, Iteration, Judged, Report, Summary, corrected_target};
+use printvol::optimize::report::{self as files, Iteration, Judged, Report, RoundSwaps, Summary, corrected_target};
 use printvol::optimize::{
-    Interpolation, Layout, MixtureTable, Problem, Settings, discretize, face_pixels, media_relative, naive_fractions,
-    optimize, target_appearance,
+    Interpolation, Layout, MixtureTable, Problem, RefineSettings, Settings, discretize, face_pixels, media_relative,
+    naive_fractions, optimize, refine, target_appearance,
 };
 use printvol::picture::figures::{de_colour, upscale};
 use printvol::picture::view::{Side, srgb_of, to_square_pixels};
@@ -68,6 +68,13 @@ struct Args {
     /// in training). The result is the best print of those last iterations.
     #[arg(long, default_value_t = 0, value_name = "N")]
     straight_through: usize,
+    /// Rounds of discrete refinement after the descent's optimum is made discrete: each column
+    /// proposes the single-voxel swap m34's gradient at the print says helps most, the most
+    /// promising share of them is predicted, and the swaps that lowered the loss around their
+    /// column are kept (docs/optimize.md §3). Each round is one forward pass and one forward and
+    /// backward pass of the print.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    refine: usize,
     /// Monte Carlo judges the centre voxel of every S × S block of the face's voxels
     /// (judged_positions.npy): a stratified sample, so that it can afford enough samples per
     /// voxel for its noise not to dominate the ΔE2000.
@@ -198,7 +205,8 @@ fn run(args: &Args) -> Result<()> {
     let naive = naive_fractions(&layout, &target, &naive_table);
     let naive_volume = discretize(&volume, &layout, &naive);
 
-    let progress = log.progress(args.iterations as u64 + 1, "optimising");
+    let refine_steps = if args.refine > 0 { args.refine + 1 } else { 0 };
+    let progress = log.progress((args.iterations + 1 + refine_steps) as u64, "optimising");
     let mut history = Vec::new();
     let settings = Settings {
         iterations: args.iterations,
@@ -212,14 +220,38 @@ fn run(args: &Args) -> Result<()> {
             loss: e.loss,
             de2000: e.de2000,
             seconds: started.elapsed().as_secs_f64(),
+            swaps: None,
         };
         log.event("iteration", json!(step));
         history.push(step);
         progress.inc(1);
     });
+    let discretized = discretize(&volume, &layout, &best);
+    let (optimized_volume, predicted_optimized, predicted_discretized) = if args.refine == 0 {
+        let predicted = problem.predict_volume(&discretized);
+        (discretized, predicted, None)
+    } else {
+        let refinement = RefineSettings { rounds: args.refine, ..RefineSettings::default() };
+        let mut before = None;
+        let (print, predicted) = refine(&problem, discretized, refinement, |round| {
+            if round.round == 0 {
+                before = Some(round.de2000);
+            }
+            let step = Iteration {
+                iteration: args.iterations + round.round,
+                relaxation: "discrete".into(),
+                loss: round.loss,
+                de2000: round.de2000,
+                seconds: started.elapsed().as_secs_f64(),
+                swaps: Some(RoundSwaps { proposed: round.proposed, kept: round.kept, accepted: round.accepted }),
+            };
+            log.event("iteration", json!(step));
+            history.push(step);
+            progress.inc(1);
+        });
+        (print, predicted, before)
+    };
     progress.finish_and_clear();
-    let optimized_volume = discretize(&volume, &layout, &best);
-    let predicted_optimized = problem.predict_volume(&optimized_volume);
     let predicted_naive = problem.predict_volume(&naive_volume);
 
     let folder = OutputFolder::create(output)?;
@@ -260,6 +292,7 @@ fn run(args: &Args) -> Result<()> {
         iterations: args.iterations,
         learning_rate: args.learning_rate,
         straight_through: settings.straight_through,
+        refine_rounds: args.refine,
         positions: n,
         variables: layout.variables.len(),
         judge_stride: args.judge_stride.max(1),
@@ -269,6 +302,7 @@ fn run(args: &Args) -> Result<()> {
         predicted_de2000_naive: predicted_naive.de2000,
         predicted_de2000_relaxed: relaxed.de2000,
         predicted_de2000_optimized: predicted_optimized.de2000,
+        predicted_de2000_discretized: predicted_discretized,
         history,
         seconds: started.elapsed().as_secs_f64(),
         peak_rss_mib: peak_rss_mib(),

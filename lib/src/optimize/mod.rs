@@ -16,7 +16,9 @@
 //!    the target. Its exact gradient runs back through m34 (its input gradient), the adjoint of
 //!    the box filter and the softmax, and Adam follows it;
 //! 4. [`discretize`]: one material per voxel again, by the vector error diffusion the test
-//!    volumes are halftoned with, so the print keeps each region's mean fractions;
+//!    volumes are halftoned with, so the print keeps each region's mean fractions; then, if
+//!    asked, [`refine`]: rounds of single-voxel swaps that m34's gradient at the print proposes
+//!    and its prediction of the print keeps where they helped;
 //! 5. the baseline ([`naive_fractions`]): each column gets the mixture whose measured appearance
 //!    ([`mixtures`]: thick homogeneous slabs rendered by Monte Carlo), interpolated on a finer
 //!    grid ([`MixtureTable::refined`]), is nearest the target, without any compensation for the
@@ -27,10 +29,12 @@
 pub mod field;
 pub mod mixtures;
 mod problem;
+pub mod refine;
 pub mod report;
 
 pub use mixtures::{INKS, Interpolation, Mixture, MixtureTable};
 pub use problem::{Evaluation, Problem, Relaxation, Settings, logits_of, optimize, softmax, softmax_backward};
+pub use refine::{RefineSettings, Round, refine};
 
 use crate::generate::halftone::error_diffuse;
 use crate::io::png::Rgb8;

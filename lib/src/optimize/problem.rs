@@ -101,7 +101,26 @@ impl<'a> Problem<'a> {
             Relaxation::Continuous => self.field(fractions),
             Relaxation::StraightThrough => self.discrete_field(fractions),
         };
-        let (loss, appearance, field_gradient) = self.predict_field(&field, gradient);
+        self.evaluate_field(&field, gradient)
+    }
+
+    /// The prediction for a discrete volume of the same shape (the print as it will be made),
+    /// through the same stencils: Config A's, up to f64 rounding.
+    pub fn predict_volume(&self, volume: &Volume) -> Evaluation {
+        self.evaluate_print(volume, false)
+    }
+
+    /// [`Problem::predict_volume`], and if `gradient` the gradient with respect to each
+    /// variable's fractions at the print (one-hot at its material): ∂loss/∂p_m − ∂loss/∂p_c is
+    /// the first-order change of the loss when the voxel's material c becomes m.
+    pub fn evaluate_print(&self, volume: &Volume, gradient: bool) -> Evaluation {
+        assert_eq!(volume.shape, self.volume.shape, "problem: the print's shape differs");
+        let field: Vec<[f64; FIELD_VALUES]> = volume.labels.par_iter().map(|&l| self.labels[l as usize]).collect();
+        self.evaluate_field(&field, gradient)
+    }
+
+    fn evaluate_field(&self, field: &[[f64; FIELD_VALUES]], gradient: bool) -> Evaluation {
+        let (loss, appearance, field_gradient) = self.predict_field(field, gradient);
         let gradient = match field_gradient {
             Some(g) => self
                 .layout
@@ -115,14 +134,13 @@ impl<'a> Problem<'a> {
         Evaluation { loss, de2000, appearance, gradient }
     }
 
-    /// The prediction for a discrete volume of the same shape (the print as it will be made),
-    /// through the same stencils: Config A's, up to f64 rounding.
-    pub fn predict_volume(&self, volume: &Volume) -> Evaluation {
-        assert_eq!(volume.shape, self.volume.shape, "problem: the print's shape differs");
-        let field: Vec<[f64; FIELD_VALUES]> = volume.labels.par_iter().map(|&l| self.labels[l as usize]).collect();
-        let (loss, appearance, _) = self.predict_field(&field, false);
-        let de2000 = self.mean_de2000(&appearance);
-        Evaluation { loss, de2000, appearance, gradient: Vec::new() }
+    pub fn layout(&self) -> &Layout {
+        self.layout
+    }
+
+    /// The target (or aim) in CIELAB, per position.
+    pub fn target_lab(&self) -> &[[f64; 3]] {
+        &self.target_lab
     }
 
     fn mean_de2000(&self, appearance: &[[f32; CHANNELS]]) -> f64 {

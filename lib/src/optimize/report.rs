@@ -47,6 +47,17 @@ pub struct Iteration {
     pub loss: f64,
     pub de2000: f64,
     pub seconds: f64,
+    /// For a round of discrete refinement (relaxation "discrete"): its swaps.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub swaps: Option<RoundSwaps>,
+}
+
+/// What a round of [`super::refine`] did ([`super::Round`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RoundSwaps {
+    pub proposed: usize,
+    pub kept: usize,
+    pub accepted: bool,
 }
 
 /// `optimize.json`.
@@ -72,6 +83,9 @@ pub struct Summary {
     pub learning_rate: f64,
     /// The last iterations that were straight-through ([`super::Settings::straight_through`]).
     pub straight_through: usize,
+    /// Rounds of discrete refinement after the descent ([`super::refine`]); 0 in older files.
+    #[serde(default)]
+    pub refine_rounds: usize,
     pub positions: usize,
     pub variables: usize,
     /// The judged positions: every `judge_stride`-th pixel of the face per axis, `judged` of them.
@@ -85,6 +99,10 @@ pub struct Summary {
     pub predicted_de2000_naive: f64,
     pub predicted_de2000_relaxed: f64,
     pub predicted_de2000_optimized: f64,
+    /// With refinement: the predicted mean ΔE2000 of the print before it (the descent's
+    /// optimum made discrete); `predicted_de2000_optimized` is after it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub predicted_de2000_discretized: Option<f64>,
     pub history: Vec<Iteration>,
     pub seconds: f64,
     pub peak_rss_mib: Option<f64>,

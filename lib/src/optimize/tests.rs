@@ -237,3 +237,45 @@ fn a_straight_through_end_follows_the_continuous_descent() {
     assert_eq!(Settings { straight_through: 99, ..settings }.relaxation(0), S);
     assert_eq!(Settings { straight_through: 0, ..settings }.relaxation(5), C);
 }
+
+/// Refinement starts from a discrete print, never raises its loss, changes only variables (to
+/// printing materials), and its evaluation is the returned print's.
+#[test]
+fn refinement_lowers_the_loss_of_the_print_and_keeps_it_a_print() {
+    let (volume, layout, model, materials) = block_problem_parts();
+    // A target the block's cyan and magenta top cannot show as it is.
+    let target: Vec<[f64; 3]> =
+        layout.positions.iter().map(|p| if p[2] < 7 { [0.45, 0.30, 0.12] } else { [0.10, 0.35, 0.30] }).collect();
+    let problem = Problem::new(&volume, &materials, &model, &layout, target);
+    let start = discretize(&volume, &layout, &vec![[0.2, 0.2, 0.2, 0.0, 0.4]; layout.variables.len()]);
+    let before = problem.predict_volume(&start);
+    let mut rounds = Vec::new();
+    let settings = RefineSettings { rounds: 4, ..RefineSettings::default() };
+    let (print, evaluation) = refine(&problem, start.clone(), settings, |r| rounds.push(r.clone()));
+    assert_eq!(rounds.len(), 5, "the start and 4 rounds: {rounds:?}");
+    // The same terms, summed per chunk with the gradient and in one run without.
+    assert!((rounds[0].loss - before.loss).abs() <= 1e-12 * before.loss);
+    assert!(rounds.windows(2).all(|w| w[1].loss <= w[0].loss), "{rounds:?}");
+    for w in rounds.windows(2) {
+        let r = &w[1];
+        assert!(r.kept <= r.proposed && r.proposed > 0, "{r:?}");
+        // A refused round leaves the print, and so its loss, as it was.
+        assert!(r.accepted || r.loss == w[0].loss, "{r:?}");
+    }
+    assert!(evaluation.loss < 0.97 * before.loss, "refined {} from {}", evaluation.loss, before.loss);
+    assert_eq!(problem.predict_volume(&print).appearance, evaluation.appearance);
+    assert!(evaluation.gradient.is_empty());
+    let variable: std::collections::HashSet<usize> = layout.variables.iter().copied().collect();
+    let mut changed = 0;
+    for (i, (&a, &b)) in start.labels.iter().zip(&print.labels).enumerate() {
+        if a != b {
+            assert!(variable.contains(&i) && INKS.contains(&b), "voxel {i}: {a} -> {b}");
+            changed += 1;
+        }
+    }
+    assert!(changed > 0);
+    // No rounds: the print and its prediction as they were.
+    let (same, unchanged) = refine(&problem, start.clone(), RefineSettings::default(), |_| {});
+    assert_eq!(same.labels, start.labels);
+    assert_eq!(unchanged.appearance, before.appearance);
+}
