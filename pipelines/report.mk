@@ -56,10 +56,11 @@ $(OUT)/sides.png: $(foreach c,$(SIDES_CONFIGS),$(OUT)/config-$(c)/appearance.npy
 # only prints); the report itself is a separate line so that `make -n report` writes nothing.
 REPORT_FAILED := out/.report-failed
 # D's spp per volume at full quality, as VOLUME=SPP words (a volume not listed gets SPP, 512). The
-# slabs' D runs at 4 096 spp: at 512 its noise alone was 2.6-4.6 ΔE2000, above the 2.5 that the
-# predictions are held to, so it could neither meet nor miss it (README). The sphere's stays at 512
-# (4 096 would take 36 min there).
-REPORT_D_SPP ?= edge=4096 checker=4096 stripes=4096 colorchecker=4096
+# slabs' D runs at 4 096 spp or more: at 512 its noise alone was 2.6-4.6 ΔE2000, above the 2.5 that
+# the predictions are held to, so it could neither meet nor miss it (README). Where A's ΔE2000
+# against D at 4 096 was within D's noise of 2.5, D runs longer: colorchecker at 16 384 (24 min),
+# edge at 8 192 (42 min). The sphere's stays at 512 (4 096 would take 36 min there).
+REPORT_D_SPP ?= edge=8192 checker=4096 stripes=4096 colorchecker=16384
 REPORT_D_SPP_USED := $(if $(filter full,$(QUALITY)),$(REPORT_D_SPP))
 ## report -- compare for all five volumes and REPORT.md (pictures in docs/report/)
 report: | build

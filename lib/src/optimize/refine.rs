@@ -100,23 +100,24 @@ pub fn refine(
         for s in dropped {
             refused[s.variable] |= 1 << s.ink;
         }
-        let mut next = current.clone();
-        for s in &kept {
-            next.labels[layout.variables[s.variable]] = INKS[s.ink];
-        }
-        // The last round's gradient would not be used.
-        let next_evaluation = problem.evaluate_print(&next, round < settings.rounds);
-        let accepted = !kept.is_empty() && next_evaluation.loss < evaluation.loss;
-        if accepted {
+        let accepted = !kept.is_empty() && {
+            let mut next = current.clone();
             for s in &kept {
-                refused[s.variable] = 0;
+                next.labels[layout.variables[s.variable]] = INKS[s.ink];
             }
-            current = next;
-            evaluation = next_evaluation;
-            share = (share * 1.25).min(1.0);
-        } else {
-            share *= 0.5;
-        }
+            // The last round's gradient would not be used.
+            let next_evaluation = problem.evaluate_print(&next, round < settings.rounds);
+            let better = next_evaluation.loss < evaluation.loss;
+            if better {
+                for s in &kept {
+                    refused[s.variable] = 0;
+                }
+                current = next;
+                evaluation = next_evaluation;
+            }
+            better
+        };
+        share = if accepted { (share * 1.25).min(1.0) } else { share * 0.5 };
         on_round(&Round {
             round,
             proposed: swaps.len(),
