@@ -23,8 +23,9 @@ OPTIMIZE_ITERATIONS ?= 24
 OPTIMIZE_LEARNING_RATE ?= 0.8
 OPTIMIZE_JUDGE_STRIDE ?= 1
 OPTIMIZE_STRAIGHT_THROUGH ?= 0
-# Rounds of discrete refinement after the descent (optimize-print --refine; docs/optimize.md §3).
-OPTIMIZE_REFINE ?= 0
+# Rounds of discrete refinement after the descent (optimize-print --refine; docs/optimize.md §3):
+# on the tile, 6 rounds (138 s) take its Monte Carlo ΔE2000 from 8.80 to 8.27 (docs/optimize.md §6).
+OPTIMIZE_REFINE ?= 6
 OPTIMIZE_JUDGE_SPP ?= 1024
 # The naive baseline's grid: empty for the table's own steps (1/4), or N for the table
 # interpolated on steps of 1/N (optimize-print --naive-steps; docs/optimize.md §6).
