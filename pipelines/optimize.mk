@@ -19,12 +19,14 @@ MIXTURES ?= data/mixtures/thesis-table-3.1.json
 TARGET ?= data/images/astronaut128.png
 OPTIMIZE_FACE ?= +z
 OPTIMIZE_DEPTH_MM ?= 1.0
-OPTIMIZE_ITERATIONS ?= 24
+# 22 steps of the descent and 6 rounds of refinement fit the 10-minute target on the 2 cores (544 s).
+OPTIMIZE_ITERATIONS ?= 22
 OPTIMIZE_LEARNING_RATE ?= 0.8
 OPTIMIZE_JUDGE_STRIDE ?= 1
 OPTIMIZE_STRAIGHT_THROUGH ?= 0
 # Rounds of discrete refinement after the descent (optimize-print --refine; docs/optimize.md §3):
-# on the tile, 6 rounds (138 s) take its Monte Carlo ΔE2000 from 8.80 to 8.27 (docs/optimize.md §6).
+# on the tile, 6 rounds (138 s) after 24 steps take its Monte Carlo ΔE2000 from 8.80 to 8.27, after
+# 22 steps to 8.26 (docs/optimize.md §6).
 OPTIMIZE_REFINE ?= 6
 OPTIMIZE_JUDGE_SPP ?= 1024
 # The naive baseline's grid: empty for the table's own steps (1/4), or N for the table
