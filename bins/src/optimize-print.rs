@@ -9,11 +9,11 @@ use printvol::log::{Log, peak_rss_mib, run_tool_naming};
 use printvol::materials::{BLACK, Materials, WHITE};
 use printvol::optimize::report::{self as files, Iteration, Judged, Report, RoundSwaps, Summary, corrected_target};
 use printvol::optimize::{
-    Interpolation, Layout, MixtureTable, Problem, RefineSettings, Settings, discretize, face_pixels, media_relative,
-    naive_fractions, optimize, refine, target_appearance,
+    Interpolation, Layout, MixtureTable, Problem, RefineSettings, Settings, discretize, face_pixel_mm, face_pixels,
+    media_relative, naive_fractions, optimize, refine, target_appearance,
 };
 use printvol::picture::figures::{de_colour, upscale};
-use printvol::picture::view::{Side, srgb_of, to_square_pixels};
+use printvol::picture::view::{srgb_of, to_square_pixels};
 use printvol::surface::{Face, FaceSet, Positions};
 use printvol::volume::Volume;
 use printvol::{Error, Result};
@@ -358,9 +358,7 @@ fn report(dir: &Path, quiet: bool) -> Result<()> {
     let naive_table: Vec<f32> =
         table.nearest(&judged_targets).iter().flat_map(|&i| table.mixtures[i].appearance.map(|v| v as f32)).collect();
     let pixels = face_pixels(volume.shape, face, &positions);
-    let projection =
-        printvol::picture::view::Projection::seen_from(Side { axis: face.axis(), positive: face.positive() });
-    let voxel = printvol::picture::view::voxel_size_along(&projection, volume.voxel_size_zyx());
+    let voxel = face_pixel_mm(face, volume.voxel_size_zyx());
     let block_voxels = [voxel.0, voxel.1].map(|mm| ((files::BLOCK_MM / mm).round() as usize).max(1));
     let judged_pixels: Vec<(usize, usize)> = judged.iter().map(|&i| pixels[i]).collect();
     let (block, blocks) = files::blocks_of(&judged_pixels, block_voxels);

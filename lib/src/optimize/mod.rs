@@ -40,7 +40,7 @@ use crate::generate::halftone::error_diffuse;
 use crate::io::png::Rgb8;
 use crate::materials::{AIR, CHANNELS};
 use crate::metrics::color::srgb_to_linear;
-use crate::picture::view::{Projection, Side};
+use crate::picture::view::{Projection, Side, voxel_size_along};
 use crate::surface::{Face, FaceSet, exposed_by_flood};
 use crate::volume::Volume;
 use crate::{Error, Result};
@@ -143,11 +143,21 @@ impl Layout {
 /// Each of `positions`' pixel (column, row) in the view of `face` from outside (the pictures'
 /// projection), from the top-left of their extent.
 pub fn face_pixels(shape: [usize; 3], face: Face, positions: &[[usize; 3]]) -> Vec<(usize, usize)> {
-    let projection = Projection::seen_from(Side { axis: face.axis(), positive: face.positive() });
+    let projection = face_projection(face);
     let pixels: Vec<(usize, usize)> = positions.iter().map(|&p| projection.pixel(shape, p)).collect();
     let c0 = pixels.iter().map(|p| p.0).min().unwrap_or(0);
     let r0 = pixels.iter().map(|p| p.1).min().unwrap_or(0);
     pixels.iter().map(|&(c, r)| (c - c0, r - r0)).collect()
+}
+
+/// The size in mm of one of [`face_pixels`]' pixels (column, row) for voxels of `voxel_mm_zyx`.
+pub fn face_pixel_mm(face: Face, voxel_mm_zyx: [f64; 3]) -> (f64, f64) {
+    voxel_size_along(&face_projection(face), voxel_mm_zyx)
+}
+
+/// The pictures' projection of `face` seen from outside.
+fn face_projection(face: Face) -> Projection {
+    Projection::seen_from(Side { axis: face.axis(), positive: face.positive() })
 }
 
 /// The target's linear RGB at every position of `layout`: `image` (sRGB) stretched over the

@@ -138,9 +138,11 @@ impl<'a> Problem<'a> {
         self.layout
     }
 
-    /// The target (or aim) in CIELAB, per position.
-    pub fn target_lab(&self) -> &[[f64; 3]] {
-        &self.target_lab
+    /// The loss term of one position: |Lab(`rgb`) − Lab(target)|² (ΔE76²); the loss is their mean.
+    pub fn position_loss(&self, position: usize, rgb: [f32; CHANNELS]) -> f64 {
+        let lab = linear_rgb_to_lab(rgb.map(f64::from));
+        let t = self.target_lab[position];
+        (0..3).map(|l| (lab[l] - t[l]).powi(2)).sum()
     }
 
     fn mean_de2000(&self, appearance: &[[f32; CHANNELS]]) -> f64 {
@@ -194,11 +196,7 @@ impl<'a> Problem<'a> {
                     loss += y
                         .chunks_exact(CHANNELS)
                         .enumerate()
-                        .map(|(g, y)| {
-                            let lab = linear_rgb_to_lab([y[0] as f64, y[1] as f64, y[2] as f64]);
-                            let t = self.target_lab[first + g];
-                            (0..3).map(|l| (lab[l] - t[l]).powi(2)).sum::<f64>()
-                        })
+                        .map(|(g, y)| self.position_loss(first + g, [y[0], y[1], y[2]]))
                         .sum::<f64>();
                 }
             }

@@ -19,7 +19,6 @@
 //! The loss never rises: the result is the best print evaluated.
 
 use super::{INKS, Problem};
-use crate::metrics::color::linear_rgb_to_lab;
 use crate::volume::Volume;
 use rayon::prelude::*;
 
@@ -72,6 +71,8 @@ pub fn refine(
     // Per variable, a bit per ink: swaps the local test refused, not proposed again until the
     // voxel changes (the gradient would propose most of them again).
     let mut refused = vec![0u8; layout.variables.len()];
+    // The current print's loss per position, against which a candidate's is measured.
+    let mut losses = position_losses(problem, &evaluation.appearance);
     on_round(&Round {
         round: 0,
         proposed: 0,
@@ -85,26 +86,16 @@ pub fn refine(
         if swaps.is_empty() {
             break;
         }
-        let mut candidate = current.clone();
-        for s in &swaps {
-            candidate.labels[layout.variables[s.variable]] = INKS[s.ink];
-        }
-        let tried = problem.evaluate_print(&candidate, false);
-        let change: Vec<f64> = position_losses(problem, &tried.appearance)
-            .iter()
-            .zip(position_losses(problem, &evaluation.appearance))
-            .map(|(a, b)| a - b)
-            .collect();
+        let tried = problem.evaluate_print(&with_swaps(problem, &current, &swaps), false);
+        let change: Vec<f64> =
+            position_losses(problem, &tried.appearance).iter().zip(&losses).map(|(a, b)| a - b).collect();
         let (kept, dropped): (Vec<&Swap>, Vec<&Swap>) =
             swaps.iter().partition(|s| neighbours.sum(layout.column[s.variable] as usize, &change) < 0.0);
         for s in dropped {
             refused[s.variable] |= 1 << s.ink;
         }
         let accepted = !kept.is_empty() && {
-            let mut next = current.clone();
-            for s in &kept {
-                next.labels[layout.variables[s.variable]] = INKS[s.ink];
-            }
+            let next = with_swaps(problem, &current, kept.iter().copied());
             // The last round's gradient would not be used.
             let next_evaluation = problem.evaluate_print(&next, round < settings.rounds);
             let better = next_evaluation.loss < evaluation.loss;
@@ -113,6 +104,7 @@ pub fn refine(
                     refused[s.variable] = 0;
                 }
                 current = next;
+                losses = position_losses(problem, &next_evaluation.appearance);
                 evaluation = next_evaluation;
             }
             better
@@ -171,16 +163,18 @@ fn proposals(
     swaps
 }
 
-/// Each position's ΔE76² against the problem's target.
+/// `print` with `swaps` made.
+fn with_swaps<'a>(problem: &Problem, print: &Volume, swaps: impl IntoIterator<Item = &'a Swap>) -> Volume {
+    let mut out = print.clone();
+    for s in swaps {
+        out.labels[problem.layout().variables[s.variable]] = INKS[s.ink];
+    }
+    out
+}
+
+/// Each position's term of the loss ([`Problem::position_loss`]).
 fn position_losses(problem: &Problem, appearance: &[[f32; 3]]) -> Vec<f64> {
-    appearance
-        .par_iter()
-        .zip(problem.target_lab())
-        .map(|(a, t)| {
-            let lab = linear_rgb_to_lab(a.map(f64::from));
-            (0..3).map(|l| (lab[l] - t[l]).powi(2)).sum()
-        })
-        .collect()
+    appearance.par_iter().enumerate().map(|(p, &a)| problem.position_loss(p, a)).collect()
 }
 
 /// For every position of the face, the positions within [`LOCAL_MM`] of it on the face.
@@ -203,12 +197,7 @@ impl Neighbourhoods {
         for (i, &(c, r)) in pixels.iter().enumerate() {
             grid[r * width + c] = i;
         }
-        // The face's two in-plane axes, as the pictures draw them (columns, rows).
-        let projection = crate::picture::view::Projection::seen_from(crate::picture::view::Side {
-            axis: layout.face.axis(),
-            positive: layout.face.positive(),
-        });
-        let (dc, dr) = crate::picture::view::voxel_size_along(&projection, voxel_mm_zyx);
+        let (dc, dr) = super::face_pixel_mm(layout.face, voxel_mm_zyx);
         let reach = ((LOCAL_MM / dc).round() as usize, (LOCAL_MM / dr).round() as usize);
         Neighbourhoods { grid, width, height, pixels, reach }
     }
