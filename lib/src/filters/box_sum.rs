@@ -47,6 +47,14 @@
 //! machine, run alternately with the untiled build of `main`): untiled 13.5 / 11.8 / 13.9 s,
 //! tiled 13.4 / 11.2 / 11.3 s, byte-identical stencils; with one `count` per label and corner
 //! it had been 36–38 s against 15.8–17.9 s.
+//!
+//! The interleaved pools open with sentinels (an empty and a full local tile, a zero slab), so
+//! `prefix_all` adds a pool entry for every label instead of branching on the tile's kind, and
+//! the box stencils difference their corners one axis at a time and visit each corner for a
+//! group of neighbouring centres in turn (`stencil::boxes`). The same query on the 2-vCPU AMD
+//! EPYC, alternating with the build before (24 December 2026): 8.0 / 8.6 / 9.1 s of CPU before,
+//! 7.0 / 6.7 / 7.0 s after (−20 %), byte-identical stencils. What is left is mostly the
+//! slab and local lookups' cache misses (one line per label and lookup).
 
 use crate::volume::Volume;
 use crate::{Error, Result};
@@ -100,6 +108,11 @@ struct LabelTables {
 /// All labels' tables, interleaved so that one lookup path serves every label: per tile corner
 /// and per edge-table entry the labels' values lie side by side; the slabs and local counts of
 /// all labels share one pool each (a label's `slab` and `local` values index the pools).
+///
+/// The pools open with sentinels so that a lookup never branches on a tile's kind (a branch per
+/// label and corner that the processor mispredicted cost more than the lookups): local tile
+/// [`LOCAL_EMPTY`] holds zeros, [`LOCAL_FULL`] the counts of a tile the label fills (d_z·d_y·d_x),
+/// and slab [`SLAB_NONE`] of each axis zeros.
 pub struct LabelBoxSums {
     shape: [usize; 3],
     labels: Vec<u8>,
@@ -111,11 +124,17 @@ pub struct LabelBoxSums {
     entries: Vec<u32>,
     /// Per axis a, the S = {a} term, `labels` values per entry (see `LabelTables::edges`).
     edges: [Vec<u32>; 3],
-    /// Per axis a, the T×T slabs of all labels.
+    /// Per axis a, the T×T slabs of all labels, after the zero slab [`SLAB_NONE`].
     slabs: [Vec<u32>; 3],
-    /// T³ local prefix counts per (label, mixed tile).
+    /// T³ local prefix counts per (label, mixed tile), after the two sentinel tiles.
     locals: Vec<u16>,
 }
+
+/// Local tile of the interleaved pool for a tile without the label, and for one the label fills.
+const LOCAL_EMPTY: u32 = 0;
+const LOCAL_FULL: u32 = 1;
+/// Slab of the interleaved pools where no mixed tile lies before this one on the line.
+const SLAB_NONE: u32 = 0;
 
 /// u32 fields per label in an interleaved tile entry: corner, local, full[3], slab[3].
 const ENTRY_FIELDS: usize = 8;
@@ -157,8 +176,8 @@ impl LabelBoxSums {
             tiles,
             entries: vec![0; grid * ENTRY_FIELDS * n],
             edges: std::array::from_fn(|a| vec![0; edge_len[a] * n]),
-            slabs: Default::default(),
-            locals: Vec::new(),
+            slabs: std::array::from_fn(|_| vec![0; t2]),
+            locals: full_tile_locals(shift),
         };
         // One label at a time, moved into the interleaved tables (its own tables dropped after).
         for (l, &label) in labels.iter().enumerate() {
@@ -168,10 +187,15 @@ impl LabelBoxSums {
             for (j, e) in table.tiles.iter().enumerate() {
                 let row = &mut sums.entries[j * ENTRY_FIELDS * n..(j + 1) * ENTRY_FIELDS * n];
                 row[CORNER * n + l] = e.corner;
-                row[LOCAL * n + l] = if e.local == EMPTY || e.local == FULL { e.local } else { local_base + e.local };
+                row[LOCAL * n + l] = match e.local {
+                    EMPTY => LOCAL_EMPTY,
+                    FULL => LOCAL_FULL,
+                    k => local_base + k,
+                };
                 for a in 0..3 {
                     row[(FULL_AT + a) * n + l] = e.full[a];
-                    row[(SLAB_AT + a) * n + l] = if e.slab[a] == NO_SLAB { NO_SLAB } else { slab_base[a] + e.slab[a] };
+                    row[(SLAB_AT + a) * n + l] =
+                        if e.slab[a] == NO_SLAB { SLAB_NONE } else { slab_base[a] + e.slab[a] };
                 }
             }
             for a in 0..3 {
@@ -195,9 +219,10 @@ impl LabelBoxSums {
             + self.locals.len() * 2
     }
 
-    /// Number of (label, tile) pairs with stored local counts (tiles the label neither misses nor fills).
+    /// Number of (label, tile) pairs with stored local counts (tiles the label neither misses nor
+    /// fills), the two sentinel tiles not counted.
     pub fn mixed_tiles(&self) -> usize {
-        self.locals.len() >> (3 * self.shift)
+        (self.locals.len() >> (3 * self.shift)) - 2
     }
 
     /// Number of voxels of the `i`-th label in the box `lo..hi` per axis (z, y, x); the box may
@@ -259,23 +284,15 @@ impl LabelBoxSums {
                 let (full, slab) = (field(FULL_AT + a), field(SLAB_AT + a));
                 let (slabs, at) = (&self.slabs[a], (d[b] - 1) * tile + d[c] - 1);
                 for (l, o) in out.iter_mut().enumerate() {
-                    *o += full[l] * m;
-                    if slab[l] != NO_SLAB {
-                        *o += slabs[((slab[l] as usize) << (2 * shift)) + at];
-                    }
+                    *o += full[l] * m + slabs[((slab[l] as usize) << (2 * shift)) + at];
                 }
             }
         }
         // S = all axes: within the tile.
         if d[0] > 0 && d[1] > 0 && d[2] > 0 {
-            let volume = (d[0] * d[1] * d[2]) as u32;
             let at = (((d[0] - 1) << shift | (d[1] - 1)) << shift) | (d[2] - 1);
             for (&k, o) in field(LOCAL).iter().zip(out.iter_mut()) {
-                *o += match k {
-                    EMPTY => 0,
-                    FULL => volume,
-                    k => self.locals[((k as usize) << (3 * shift)) + at] as u32,
-                };
+                *o += self.locals[((k as usize) << (3 * shift)) + at] as u32;
             }
         }
     }
@@ -303,18 +320,28 @@ impl LabelBoxSums {
         for (a, (b, c)) in [(0, (1, 2)), (1, (0, 2)), (2, (0, 1))] {
             if d[b] > 0 && d[c] > 0 {
                 sum += field(FULL_AT + a) * (d[b] * d[c]) as u32;
-                let slab = field(SLAB_AT + a);
-                if slab != NO_SLAB {
-                    sum += self.slabs[a][(slab as usize * tile + d[b] - 1) * tile + d[c] - 1];
-                }
+                sum += self.slabs[a][(field(SLAB_AT + a) as usize * tile + d[b] - 1) * tile + d[c] - 1];
             }
         }
         // S = all axes: within the tile.
         if d[0] > 0 && d[1] > 0 && d[2] > 0 {
-            sum += local_count(field(LOCAL), &self.locals, shift, d);
+            let at = (((d[0] - 1) << shift | (d[1] - 1)) << shift) | (d[2] - 1);
+            sum += self.locals[((field(LOCAL) as usize) << (3 * shift)) + at] as u32;
         }
         sum
     }
+}
+
+/// The interleaved local pool's sentinel tiles: [`LOCAL_EMPTY`] (zeros), then [`LOCAL_FULL`],
+/// whose entry for [0, d) is d_z·d_y·d_x (at most T³ = 32 768, within u16).
+fn full_tile_locals(shift: u32) -> Vec<u16> {
+    let t = 1usize << shift;
+    let mut locals = vec![0u16; 2 * t * t * t];
+    for (at, count) in locals[t * t * t..].iter_mut().enumerate() {
+        let d = [at >> (2 * shift), (at >> shift) & (t - 1), at & (t - 1)];
+        *count = ((d[0] + 1) * (d[1] + 1) * (d[2] + 1)) as u16;
+    }
+    locals
 }
 
 /// The label's count in [0, d) of a tile (0 ≤ d ≤ the tile's extent) from its `local` tag.
@@ -770,10 +797,14 @@ mod tests {
         assert_eq!(sums.mixed_tiles(), 0);
         let reference = ReferenceSums::new(&volume, &[0, 1, 2]);
         let voxels = volume.len() as f64;
-        assert!(sums.locals.is_empty() && sums.slabs.iter().all(Vec::is_empty));
+        // Only the sentinels: two local tiles and one slab per axis.
+        let (t2, t3) = (16 * 16, 16 * 16 * 16);
+        assert!(sums.locals.len() == 2 * t3 && sums.slabs.iter().all(|s| s.len() == t2));
+        let sentinel_bytes = 2 * t3 * 2 + 3 * t2 * 4;
         // What is left is per tile and per row of tiles (0.32 B/voxel with only 5×4×3 tiles).
-        assert!((sums.bytes() as f64 / voxels) < 0.4, "{} bytes for {voxels} voxels", sums.bytes());
-        assert!(sums.bytes() * 30 < reference.bytes());
+        let bytes = sums.bytes() - sentinel_bytes;
+        assert!((bytes as f64 / voxels) < 0.4, "{bytes} bytes for {voxels} voxels");
+        assert!(bytes * 30 < reference.bytes());
         let mut rng = Rng(7);
         for _ in 0..5_000 {
             let lo: [i64; 3] = std::array::from_fn(|a| rng.range(-5, shape[a] as i64));

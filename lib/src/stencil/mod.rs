@@ -93,6 +93,13 @@ pub fn value_index(channel: usize, level: usize, cell: [usize; 3], v: usize) -> 
 /// in the file's order) for a centre inside the volume.
 pub trait StencilSource: Sync + Send {
     fn fill(&self, centre: [usize; 3], out: &mut [f32]);
+    /// The stencils of several centres, [`VALUES_PER_VOXEL`] floats each in their order: the same
+    /// values as `fill` of each, which a source may compute faster together.
+    fn fill_group(&self, centres: &[[usize; 3]], out: &mut [f32]) {
+        for (&centre, out) in centres.iter().zip(out.chunks_exact_mut(VALUES_PER_VOXEL)) {
+            self.fill(centre, out);
+        }
+    }
     /// Bytes of the tables built for the queries, where the source builds any (box: the label-count tables).
     fn table_bytes(&self) -> Option<usize> {
         None
@@ -133,6 +140,8 @@ pub fn read_positions(path: &Path, shape: [usize; 3]) -> Result<Vec<[usize; 3]>>
 
 /// Voxels per block handed to the workers and written at once (35 kB each, 18 MB a block).
 const BLOCK: usize = 512;
+/// Consecutive positions handed to one `fill_group` (neighbours on the surface share table reads).
+const FILL_GROUP: usize = 8;
 
 /// Where [`write_stencils`] puts the stencils.
 pub enum StencilOutput<'a> {
@@ -207,7 +216,10 @@ pub fn write_stencils(
         for (b, block) in positions.chunks(BLOCK).enumerate() {
             let mut buffer = spare.try_recv().unwrap_or_default();
             buffer.resize(block.len() * VALUES_PER_VOXEL, 0.0);
-            buffer.par_chunks_mut(VALUES_PER_VOXEL).zip(block.par_iter()).for_each(|(o, &p)| source.fill(p, o));
+            buffer
+                .par_chunks_mut(FILL_GROUP * VALUES_PER_VOXEL)
+                .zip(block.par_chunks(FILL_GROUP))
+                .for_each(|(o, group)| source.fill_group(group, o));
             if let Some(i) = buffer.iter().position(|v| !v.is_finite()) {
                 let voxel = b * BLOCK + i / VALUES_PER_VOXEL;
                 failure = Some(Error::invalid(format!(
@@ -246,7 +258,9 @@ pub fn write_stencils(
 /// Computes the stencils of `positions` in memory, (N × [`VALUES_PER_VOXEL`]) floats.
 pub fn compute_stencils(positions: &[[usize; 3]], source: &dyn StencilSource) -> Vec<f32> {
     let mut out = vec![0f32; positions.len() * VALUES_PER_VOXEL];
-    out.par_chunks_mut(VALUES_PER_VOXEL).zip(positions.par_iter()).for_each(|(o, &p)| source.fill(p, o));
+    out.par_chunks_mut(FILL_GROUP * VALUES_PER_VOXEL)
+        .zip(positions.par_chunks(FILL_GROUP))
+        .for_each(|(o, group)| source.fill_group(group, o));
     out
 }
 
