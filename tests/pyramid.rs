@@ -180,7 +180,7 @@ fn label_counts_are_exact_on_512_cubed_where_float32_fails() {
     let labels: Vec<u8> = (0..n * n * n)
         .map(|_| {
             state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            if (state >> 33) % 3 == 0 { printvol::materials::WHITE } else { AIR }
+            if (state >> 33).is_multiple_of(3) { printvol::materials::WHITE } else { AIR }
         })
         .collect();
     let volume = Volume::new([n, n, n], labels, [1.0; 3]);

@@ -196,7 +196,8 @@ fn a_pyramid_holding_nan_is_not_drawn() {
     let shape = [3usize, 9, 2, 3, 4, 2];
     let mut data = vec![0.25f32; shape.iter().product()];
     // Element (channel 1, level 4, z 1, y 2, x 3, σa) and one more after it, in another field.
-    let first = ((((1 * 9 + 4) * 2 + 1) * 3 + 2) * 4 + 3) * 2 + 1;
+    let channel = 1;
+    let first = ((((channel * 9 + 4) * 2 + 1) * 3 + 2) * 4 + 3) * 2 + 1;
     data[first] = f32::NAN;
     data[first + 40] = f32::INFINITY;
     let pyramid = dir.path().join("p.npy");

@@ -6,7 +6,7 @@ use printvol::evaluation::stage_log::{
 };
 use printvol::log::run_tool;
 use printvol::{Error, Result};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
 use std::time::Instant;
 
@@ -75,7 +75,7 @@ fn children_peak_kib() -> Option<f64> {
     (ok && usage.ru_maxrss > 0).then_some(usage.ru_maxrss as f64)
 }
 
-fn run_stage(log: &PathBuf, name: &str, command: &[String]) -> Result<ExitCode> {
+fn run_stage(log: &Path, name: &str, command: &[String]) -> Result<ExitCode> {
     let start = Instant::now();
     let status = Command::new(&command[0])
         .args(&command[1..])

@@ -446,12 +446,15 @@ fn base_config(args: &Args, out: &Path, options: &TrainOptions, input: &StencilI
     config
 }
 
+/// Updates the epoch's progress bar: Some((position, message)), or None to clear it.
+type EpochBar = Box<dyn Fn(Option<(u64, String)>)>;
+
 struct Epochs<'a> {
     log: &'a Log,
     log_file: std::io::BufWriter<std::fs::File>,
     log_path: PathBuf,
     /// The epoch's progress bar: Some((position, message)) updates it, None clears it.
-    bar: Box<dyn Fn(Option<(u64, String)>)>,
+    bar: EpochBar,
     epoch: usize,
     output: PathBuf,
     config: ModelConfig,

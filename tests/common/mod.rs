@@ -116,7 +116,7 @@ pub fn write_tiny_repnet_config(path: &Path) {
 pub fn npy_bytes(major: u8, dict: &str, data: &[u8]) -> Vec<u8> {
     let prefix = if major == 1 { 10 } else { 12 };
     let mut header = dict.to_string();
-    while (prefix + header.len() + 1) % 64 != 0 {
+    while !(prefix + header.len() + 1).is_multiple_of(64) {
         header.push(' ');
     }
     header.push('\n');

@@ -386,6 +386,10 @@ fn tile_box(shape: [usize; 3], shift: u32, tiles: [usize; 3], index: usize) -> (
     (origin, extent)
 }
 
+/// One line of tiles along an axis, as `build_label` builds it: per tile the (full-tile count,
+/// slab) before it, and the line's own slabs.
+type LineSlabs = (Vec<(u32, u32)>, Vec<u32>);
+
 fn build_label(volume: &Volume, label: u8, shift: u32, tiles: [usize; 3], histograms: &[[u32; 256]]) -> LabelTables {
     let shape = volume.shape;
     let tile = 1usize << shift;
@@ -484,7 +488,7 @@ fn build_label(volume: &Volume, label: u8, shift: u32, tiles: [usize; 3], histog
     let mut slabs: [Vec<u32>; 3] = Default::default();
     for a in 0..3 {
         let (b, c) = others(a);
-        let lines: Vec<(Vec<(u32, u32)>, Vec<u32>)> = (0..tiles[b] * tiles[c])
+        let lines: Vec<LineSlabs> = (0..tiles[b] * tiles[c])
             .into_par_iter()
             .map(|line| {
                 let (jb, jc) = (line / tiles[c], line % tiles[c]);

@@ -97,7 +97,7 @@ impl Basis {
             volume
                 .labels
                 .par_iter()
-                .map(|&l| if f % 2 == 0 { table[l as usize].0 } else { table[l as usize].1 })
+                .map(|&l| if f.is_multiple_of(2) { table[l as usize].0 } else { table[l as usize].1 })
                 .collect()
         }
     }

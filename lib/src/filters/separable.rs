@@ -52,7 +52,7 @@ pub fn gaussian_radius(sigma: f64, truncate: f64) -> Result<usize> {
         ));
     }
     let radius = (truncate * sigma + 0.5).floor();
-    if !(radius <= MAX_KERNEL_RADIUS as f64) {
+    if radius.is_nan() || radius > MAX_KERNEL_RADIUS as f64 {
         return Err(Error::setting(
             "Gaussian kernel",
             format!(
@@ -80,7 +80,7 @@ pub fn gaussian_kernel(sigma: f64, truncate: f64) -> Result<Vec<f64>> {
 /// The derivative of [`gaussian_kernel`] with respect to position (per voxel), for gradients:
 /// convolving with it gives d/dx of the blurred field. Needs σ > 0.
 pub fn gaussian_derivative_kernel(sigma: f64, truncate: f64) -> Result<Vec<f64>> {
-    if !(sigma > 0.0) {
+    if sigma.is_nan() || sigma <= 0.0 {
         return Err(Error::setting("Gaussian kernel", format!("a derivative kernel needs an SD > 0, got {sigma}")));
     }
     let g = gaussian_kernel(sigma, truncate)?;

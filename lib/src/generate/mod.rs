@@ -162,6 +162,25 @@ fn check_length(what: &str, mm: f64) -> Result<()> {
     }
 }
 
+// Smooth functions shared by the colour textures of the generators (only +, −, ×, ÷, so every
+// platform computes them identically).
+
+/// 3t² − 2t³ of t clamped to [0, 1].
+pub(crate) fn smoothstep(t: f64) -> f64 {
+    let t = t.clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+/// A smooth wave of period 1 between 0 and 1: smoothstep of a triangle wave.
+pub(crate) fn wave(s: f64) -> f64 {
+    let f = s - s.floor();
+    smoothstep(1.0 - (2.0 * f - 1.0).abs())
+}
+
+pub(crate) fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -209,23 +228,4 @@ mod tests {
         assert_eq!(counts.keys().collect::<Vec<_>>(), ["air", "black", "white"]);
         assert_eq!(counts["black"], counts["white"]);
     }
-}
-
-// Smooth functions shared by the colour textures of the generators (only +, −, ×, ÷, so every
-// platform computes them identically).
-
-/// 3t² − 2t³ of t clamped to [0, 1].
-pub(crate) fn smoothstep(t: f64) -> f64 {
-    let t = t.clamp(0.0, 1.0);
-    t * t * (3.0 - 2.0 * t)
-}
-
-/// A smooth wave of period 1 between 0 and 1: smoothstep of a triangle wave.
-pub(crate) fn wave(s: f64) -> f64 {
-    let f = s - s.floor();
-    smoothstep(1.0 - (2.0 * f - 1.0).abs())
-}
-
-pub(crate) fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }

@@ -257,12 +257,12 @@ mod tests {
                 check(&format!("dW[{i}]"), dw[i] as f64 - 1.0, loss(&p, &x, batch, &c), loss(&m, &x, batch, &c));
             }
             if bias {
-                for o in 0..n_out {
+                for (o, &g) in db.iter().enumerate().take(n_out) {
                     let mut p = layer.clone();
                     p.bias.as_mut().unwrap()[o] += h;
                     let mut m = layer.clone();
                     m.bias.as_mut().unwrap()[o] -= h;
-                    check(&format!("db[{o}]"), db[o] as f64 - 1.0, loss(&p, &x, batch, &c), loss(&m, &x, batch, &c));
+                    check(&format!("db[{o}]"), g as f64 - 1.0, loss(&p, &x, batch, &c), loss(&m, &x, batch, &c));
                 }
             }
             for i in (0..batch * n_in).step_by(5) {

@@ -200,7 +200,7 @@ impl MixtureTable {
     /// measurement: a baseline built on one is judged by Monte Carlo. `path` names the table in
     /// errors.
     pub fn refined(&self, steps: u32, space: Interpolation, path: &Path) -> Result<MixtureTable> {
-        if steps == 0 || steps % self.steps != 0 || steps > MAX_REFINED_STEPS {
+        if steps == 0 || !steps.is_multiple_of(self.steps) || steps > MAX_REFINED_STEPS {
             return Err(Error::setting(
                 "naive steps",
                 format!("{steps}: give a multiple of the table's {} steps, at most {MAX_REFINED_STEPS}", self.steps),

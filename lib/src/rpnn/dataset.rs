@@ -466,7 +466,7 @@ impl<'a> SourceCache<'a> {
 }
 
 /// Consecutive runs of `order` whose bytes sum to at most `budget` (one volume at least).
-pub fn windows<'o>(order: &'o [usize], bytes: impl Fn(usize) -> usize, budget: usize) -> Vec<&'o [usize]> {
+pub fn windows(order: &[usize], bytes: impl Fn(usize) -> usize, budget: usize) -> Vec<&[usize]> {
     let mut out = Vec::new();
     let (mut start, mut sum) = (0, 0usize);
     for (i, &v) in order.iter().enumerate() {

@@ -472,6 +472,10 @@ impl M34 {
     }
 }
 
+/// `output_gradient(first, y, dy)` of [`M34::predict_with_input_gradient`]: the loss of whole
+/// groups' outputs `y` from group `first` on, with its derivative in `y` written into `dy`.
+pub type OutputGradient<'a> = dyn Fn(usize, &[f32], &mut [f32]) -> f64 + Sync + 'a;
+
 impl M34 {
     /// Evaluates `x` (n × [`INPUTS`], n a multiple of `group`) into `y` and writes into `dx`
     /// (n × [`INPUTS`]) the gradient of a loss with respect to the stencils, where
@@ -486,10 +490,13 @@ impl M34 {
         group: usize,
         y: &mut [f32],
         dx: &mut [f32],
-        output_gradient: &(dyn Fn(usize, &[f32], &mut [f32]) -> f64 + Sync),
+        output_gradient: &OutputGradient<'_>,
     ) -> f64 {
         let n = y.len();
-        assert!(group > 0 && group <= BATCH && n % group == 0, "rpnn input gradient: {n} outputs in groups of {group}");
+        assert!(
+            group > 0 && group <= BATCH && n.is_multiple_of(group),
+            "rpnn input gradient: {n} outputs in groups of {group}"
+        );
         assert!(x.len() == n * INPUTS && dx.len() == n * INPUTS, "rpnn input gradient: buffer sizes differ");
         let size = BATCH / group * group;
         let losses: Vec<f64> = x

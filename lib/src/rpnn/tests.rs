@@ -37,13 +37,13 @@ fn naive(model: &M34, x: &[f32]) -> f64 {
     for level in 0..LEVELS {
         let k = (1 << level) as f64;
         let mut u = Vec::new();
-        for zh in 0..2 {
-            for yh in 0..2 {
-                for xh in 0..2 {
+        for half_z in &halves_z {
+            for half_y in &halves_y {
+                for half_x in &halves_x {
                     let mut v = Vec::new();
-                    for &z in &halves_z[zh] {
-                        for &y in &halves_y[yh] {
-                            for &xx in &halves_x[xh] {
+                    for &z in half_z {
+                        for &y in half_y {
+                            for &xx in half_x {
                                 for c in 0..2 {
                                     v.push(x[level * 324 + z * 36 + y * 12 + xx * 2 + c] as f64 * k / 128.0);
                                 }

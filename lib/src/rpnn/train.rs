@@ -42,7 +42,7 @@ pub const MEMORY_BUDGET: usize = 2 << 30;
 /// Training voxels evaluated exactly after each epoch, at most.
 pub const EVAL_VOXELS: usize = 16_384;
 /// Key of the per-epoch shuffles.
-const SHUFFLE_STREAM: u64 = 0x5348_5546_464C_45;
+const SHUFFLE_STREAM: u64 = 0x0053_4855_4646_4C45;
 
 /// The training loss per sample, of the prediction y and the target t (linear values).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

@@ -96,8 +96,8 @@ impl StencilSource for GaussStencils {
         let mut taps = [[empty; 9]; 3];
         for level in 0..LEVELS {
             for a in 0..3 {
-                for i in 0..PATCH[a] {
-                    taps[a][i] = Self::tap(centre[a], PATCH[a], self.shape[a], strides[a], level, i);
+                for (i, tap) in taps[a].iter_mut().enumerate().take(PATCH[a]) {
+                    *tap = Self::tap(centre[a], PATCH[a], self.shape[a], strides[a], level, i);
                 }
             }
             for channel in 0..CHANNELS {

@@ -216,7 +216,7 @@ mod tests {
         let labels: Vec<u8> = (0..shape.iter().product::<usize>())
             .map(|_| {
                 state = crate::rng::splitmix64(state);
-                if state % 97 == 0 { AIR } else { (state % 5) as u8 }
+                if state.is_multiple_of(97) { AIR } else { (state % 5) as u8 }
             })
             .collect();
         let volume = Volume::new(shape, labels, [0.1, 0.2, 0.3]);

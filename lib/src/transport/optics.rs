@@ -64,9 +64,9 @@ pub fn sample_azimuth(rng: &mut Pcg32) -> (f64, f64) {
 /// η = n_i/n_t and the normal one becomes `cos_t` (from [`fresnel`]) with the sign of
 /// `normal_sign`, then the result is renormalised against rounding.
 pub fn refract_at_axis_face(mut d: [f64; 3], axis: usize, eta: f64, cos_t: f64, normal_sign: f64) -> [f64; 3] {
-    for a in 0..3 {
+    for (a, v) in d.iter_mut().enumerate() {
         if a != axis {
-            d[a] *= eta;
+            *v *= eta;
         }
     }
     d[axis] = cos_t.copysign(normal_sign);

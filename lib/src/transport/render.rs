@@ -154,7 +154,7 @@ pub fn check_trackable(volume: &Volume, materials: &Materials) -> Result<()> {
         for c in 0..CHANNELS {
             let (s, a) = materials.coefficients(m.label, c);
             let tau = (s + a) * edge;
-            if !(tau <= MAX_OPTICAL_DEPTH_PER_VOXEL) {
+            if tau.is_nan() || tau > MAX_OPTICAL_DEPTH_PER_VOXEL {
                 return Err(Error::setting(
                     "materials",
                     format!(
@@ -192,13 +192,13 @@ pub fn sample(
     let total: f64 = (0..6).filter(|f| faces & (1 << f) != 0).map(|f| areas[f]).sum();
     let mut pick = rng.uniform() * total;
     let mut face = 0;
-    for f in 0..6 {
+    for (f, &area) in areas.iter().enumerate() {
         if faces & (1 << f) != 0 {
             face = f;
-            if pick < areas[f] {
+            if pick < area {
                 break;
             }
-            pick -= areas[f];
+            pick -= area;
         }
     }
     let (axis, positive) = (face / 2, face % 2 == 1);
@@ -235,7 +235,7 @@ pub fn render(
         return Err(Error::invalid("need ior ≥ 1, spp ≥ 1 and batch ≥ 1"));
     }
     if let Some(b) = settings.time_budget_s
-        && !(b > 0.0 && !b.is_nan())
+        && (b.is_nan() || b <= 0.0)
     {
         return Err(Error::setting("time budget", format!("must be a positive number of seconds, not {b}")));
     }

@@ -62,7 +62,7 @@ impl Budget<'_> {
     #[inline]
     fn exhausted(&mut self) -> bool {
         self.events = self.events.wrapping_add(1);
-        self.events % CHECK_EVERY == 0 && self.deadline.check()
+        self.events.is_multiple_of(CHECK_EVERY) && self.deadline.check()
     }
 }
 

@@ -756,7 +756,7 @@ mod tests {
     use crate::vdb::{Compression, GridBuilder, write_grids};
 
     fn sorted(mut v: Vec<([i32; 3], f64)>) -> Vec<([i32; 3], f64)> {
-        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v.sort_by_key(|a| a.0);
         v
     }
 
