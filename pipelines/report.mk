@@ -59,8 +59,8 @@ REPORT_FAILED := out/.report-failed
 # slabs' D runs at 4 096 spp or more: at 512 its noise alone was 2.6-4.6 ΔE2000, above the 2.5 that
 # the predictions are held to, so it could neither meet nor miss it (README). Where A's ΔE2000
 # against D at 4 096 was within D's noise of 2.5, D runs longer: colorchecker at 16 384 (24 min),
-# edge at 8 192 (42 min). The sphere's stays at 512 (4 096 would take 36 min there).
-REPORT_D_SPP ?= edge=8192 checker=4096 stripes=4096 colorchecker=16384
+# edge at 8 192 (42 min). The sphere at 4 096 (37 min): at 512 its A was 2.498 from D.
+REPORT_D_SPP ?= edge=8192 checker=4096 stripes=4096 colorchecker=16384 sphere5mm9=4096
 REPORT_D_SPP_USED := $(if $(filter full,$(QUALITY)),$(REPORT_D_SPP))
 ## report -- compare for all five volumes and REPORT.md (pictures in docs/report/)
 report: | build
@@ -69,7 +69,7 @@ report: | build
 	  spp=$$(for w in $(REPORT_D_SPP_USED); do case $$w in "$$v="*) echo "$${w#*=}";; esac; done); \
 	  $(MAKE) --no-print-directory compare VOLUME=$$v $${spp:+SPP=$$spp} || echo $$v >> $(REPORT_FAILED); \
 	  case " $(SIDES_VOLUMES) " in *" $$v "*) \
-	    $(MAKE) --no-print-directory out/$$v/sides.png VOLUME=$$v || echo $$v >> $(REPORT_FAILED);; \
+	    $(MAKE) --no-print-directory out/$$v/sides.png VOLUME=$$v $${spp:+SPP=$$spp} || echo $$v >> $(REPORT_FAILED);; \
 	  esac; \
 	done
 	$(BIN)/report --out out --volumes $(subst $() ,$(REPORT_COMMA),$(strip $(REPORT_VOLUMES))) --images-dir $(REPORT_IMAGES) --quiet -o REPORT.md
