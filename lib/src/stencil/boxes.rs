@@ -70,9 +70,8 @@ impl StencilSource for BoxStencils {
             for cz in 0..CORNERS[0] {
                 for cy in 0..CORNERS[1] {
                     for cx in 0..CORNERS[2] {
-                        let corner_at = ((cz * CORNERS[1] + cy) * CORNERS[2] + cx) * labels;
+                        let at = ((cz * CORNERS[1] + cy) * CORNERS[2] + cx) * labels;
                         for (clipped, prefix) in clipped.iter().zip(prefix.chunks_exact_mut(per_centre)) {
-                            let at = corner_at;
                             let same = if cx > 0 && clipped[2][cx] == clipped[2][cx - 1] {
                                 Some(at - labels)
                             } else if cy > 0 && clipped[1][cy] == clipped[1][cy - 1] {
