@@ -133,6 +133,8 @@ pub struct LabelBoxSums {
 /// Local tile of the interleaved pool for a tile without the label, and for one the label fills.
 const LOCAL_EMPTY: u32 = 0;
 const LOCAL_FULL: u32 = 1;
+/// Sentinel tiles at the start of the local pool.
+const SENTINEL_TILES: usize = 2;
 /// Slab of the interleaved pools where no mixed tile lies before this one on the line.
 const SLAB_NONE: u32 = 0;
 
@@ -222,7 +224,7 @@ impl LabelBoxSums {
     /// Number of (label, tile) pairs with stored local counts (tiles the label neither misses nor
     /// fills), the two sentinel tiles not counted.
     pub fn mixed_tiles(&self) -> usize {
-        (self.locals.len() >> (3 * self.shift)) - 2
+        (self.locals.len() >> (3 * self.shift)) - SENTINEL_TILES
     }
 
     /// Number of voxels of the `i`-th label in the box `lo..hi` per axis (z, y, x); the box may
@@ -336,8 +338,8 @@ impl LabelBoxSums {
 /// whose entry for [0, d) is d_z·d_y·d_x (at most T³ = 32 768, within u16).
 fn full_tile_locals(shift: u32) -> Vec<u16> {
     let t = 1usize << shift;
-    let mut locals = vec![0u16; 2 * t * t * t];
-    for (at, count) in locals[t * t * t..].iter_mut().enumerate() {
+    let mut locals = vec![0u16; SENTINEL_TILES * t * t * t];
+    for (at, count) in locals[LOCAL_FULL as usize * t * t * t..].iter_mut().enumerate() {
         let d = [at >> (2 * shift), (at >> shift) & (t - 1), at & (t - 1)];
         *count = ((d[0] + 1) * (d[1] + 1) * (d[2] + 1)) as u16;
     }
@@ -803,8 +805,8 @@ mod tests {
         let voxels = volume.len() as f64;
         // Only the sentinels: two local tiles and one slab per axis.
         let (t2, t3) = (16 * 16, 16 * 16 * 16);
-        assert!(sums.locals.len() == 2 * t3 && sums.slabs.iter().all(|s| s.len() == t2));
-        let sentinel_bytes = 2 * t3 * 2 + 3 * t2 * 4;
+        assert!(sums.locals.len() == SENTINEL_TILES * t3 && sums.slabs.iter().all(|s| s.len() == t2));
+        let sentinel_bytes = SENTINEL_TILES * t3 * 2 + 3 * t2 * 4;
         // What is left is per tile and per row of tiles (0.32 B/voxel with only 5×4×3 tiles).
         let bytes = sums.bytes() - sentinel_bytes;
         assert!((bytes as f64 / voxels) < 0.4, "{bytes} bytes for {voxels} voxels");

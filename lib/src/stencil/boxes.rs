@@ -149,7 +149,8 @@ fn cell_counts<'a>(prefix: &'a mut [u32], scratch: &'a mut [u32], labels: usize)
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::stencil::VALUES_PER_VOXEL;
+    use crate::materials::{AIR, BLACK, CYAN, WHITE};
+    use crate::rng::Pcg32;
 
     #[test]
     fn one_voxel_of_white_in_air_shows_up_in_every_level() {
@@ -176,13 +177,6 @@ mod tests {
         let want: f64 = (0..LEVELS).map(|l| per_level / (kernel(l).pow(3) as f64)).sum();
         assert!((total - want).abs() < 1e-4 * want, "{total} vs {want}");
     }
-}
-
-#[cfg(test)]
-mod brute_force {
-    use super::*;
-    use crate::materials::{AIR, BLACK, CYAN, WHITE};
-    use crate::rng::Pcg32;
 
     /// Each cell's label counts by visiting its k³ voxels, mixed by the same formula.
     fn direct(volume: &Volume, source: &BoxStencils, labels: &[u8], centre: [usize; 3]) -> Vec<f32> {

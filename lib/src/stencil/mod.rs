@@ -216,10 +216,7 @@ pub fn write_stencils(
         for (b, block) in positions.chunks(BLOCK).enumerate() {
             let mut buffer = spare.try_recv().unwrap_or_default();
             buffer.resize(block.len() * VALUES_PER_VOXEL, 0.0);
-            buffer
-                .par_chunks_mut(FILL_GROUP * VALUES_PER_VOXEL)
-                .zip(block.par_chunks(FILL_GROUP))
-                .for_each(|(o, group)| source.fill_group(group, o));
+            fill_in_parallel(source, block, &mut buffer);
             if let Some(i) = buffer.iter().position(|v| !v.is_finite()) {
                 let voxel = b * BLOCK + i / VALUES_PER_VOXEL;
                 failure = Some(Error::invalid(format!(
@@ -258,10 +255,16 @@ pub fn write_stencils(
 /// Computes the stencils of `positions` in memory, (N × [`VALUES_PER_VOXEL`]) floats.
 pub fn compute_stencils(positions: &[[usize; 3]], source: &dyn StencilSource) -> Vec<f32> {
     let mut out = vec![0f32; positions.len() * VALUES_PER_VOXEL];
+    fill_in_parallel(source, positions, &mut out);
+    out
+}
+
+/// Fills `out` (N × [`VALUES_PER_VOXEL`]) with the stencils of `positions`, groups of
+/// [`FILL_GROUP`] consecutive positions to a worker.
+fn fill_in_parallel(source: &dyn StencilSource, positions: &[[usize; 3]], out: &mut [f32]) {
     out.par_chunks_mut(FILL_GROUP * VALUES_PER_VOXEL)
         .zip(positions.par_chunks(FILL_GROUP))
         .for_each(|(o, group)| source.fill_group(group, o));
-    out
 }
 
 #[cfg(test)]
