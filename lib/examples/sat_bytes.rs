@@ -29,7 +29,7 @@ fn report(name: &str, volume: &Volume) {
             " | T={} {:.3} B/voxel ({} mixed) {:.1} ms",
             1 << shift,
             s.bytes() as f64 / voxels,
-            s.mixed_tiles(),
+            s.mixed_tiles().unwrap_or(0),
             best * 1e3
         );
     }

@@ -1,4 +1,5 @@
-//! Exact box sums over a labelled volume: a tiled summed-area table of integer counts per label.
+//! Exact box sums over a labelled volume: summed-area tables of integer counts per label, plain
+//! (dense) for volumes up to a few tens of millions of voxels and tiled beyond.
 //!
 //! A float32 summed-area table over σ values loses digits as the prefix sums grow (a 512³ volume
 //! sums 1.3·10⁸ values into 24-bit mantissas); integer counts are exact for any box, and a box
@@ -6,7 +7,10 @@
 //! the box pyramid (Config A's blurred grid) and the box stencils.
 //!
 //! A plain table of u32 prefix counts costs 4 bytes per voxel per label (20 B/voxel for five
-//! materials: 26 GB for a 1.3 G-voxel figurine). Instead the volume is cut into tiles of T³
+//! materials: 26 GB for a 1.3 G-voxel figurine). Where it takes at most [`DENSE_LIMIT_BYTES`]
+//! (256 MiB), `LabelBoxSums::new` builds it, the labels' counts side by side at each corner, so
+//! that all labels' counts at a corner are one read (last paragraph). Beyond that the volume is
+//! cut into tiles of T³
 //! voxels (T = 16) and the prefix count P(z, y, x) of the box [0, z)×[0, y)×[0, x) is split at
 //! the tile corner (Z, Y, X) below (z, y, x) into eight disjoint parts, one per subset S of the
 //! axes: the count over Π_{a∈S}[A_a, a) × Π_{a∉S}[0, A_a).
@@ -55,6 +59,12 @@
 //! EPYC, alternating with the build before (24 December 2026): 8.0 / 8.6 / 9.1 s of CPU before,
 //! 7.0 / 6.7 / 7.0 s after (−20 %), byte-identical stencils. What is left is mostly the
 //! slab and local lookups' cache misses (one line per label and lookup).
+//!
+//! The dense table reads one corner's labels from one or two cache lines. The same query, dense
+//! against tiled, alternating (2-vCPU AMD EPYC, 24 December 2026): 3.3 / 3.1 / 2.7 s of CPU
+//! against 6.7 / 6.3 / 6.3 (1.6–1.9 s wall against 3.5–3.7), byte-identical stencils, for 31 MB
+//! of tables instead of 13 MB; `blur-pyramid --kernel box` 1.6–1.7 s of CPU against 3.8–4.1;
+//! `train-rpnn`, one epoch of `part-00`, 2 707 samples/s against 2 373 with the same weights.
 
 use crate::volume::Volume;
 use crate::{Error, Result};
@@ -105,17 +115,30 @@ struct LabelTables {
     locals: Vec<u16>,
 }
 
-/// All labels' tables, interleaved so that one lookup path serves every label: per tile corner
-/// and per edge-table entry the labels' values lie side by side; the slabs and local counts of
-/// all labels share one pool each (a label's `slab` and `local` values index the pools).
+/// Every label's prefix counts, in one of two layouts with the same counts: [`Layout::Dense`] for
+/// volumes whose plain table fits [`DENSE_LIMIT_BYTES`], [`Layout::Tiled`] above it.
+pub struct LabelBoxSums {
+    shape: [usize; 3],
+    labels: Vec<u8>,
+    layout: Layout,
+}
+
+enum Layout {
+    /// P at every corner 0..=shape (z slowest), the labels' counts side by side: one read of
+    /// 4·labels bytes per corner.
+    Dense(Vec<u32>),
+    Tiled(Tiled),
+}
+
+/// All labels' tiled tables, interleaved so that one lookup path serves every label: per tile
+/// corner and per edge-table entry the labels' values lie side by side; the slabs and local counts
+/// of all labels share one pool each (a label's `slab` and `local` values index the pools).
 ///
 /// The pools open with sentinels so that a lookup never branches on a tile's kind (a branch per
 /// label and corner that the processor mispredicted cost more than the lookups): local tile
 /// [`LOCAL_EMPTY`] holds zeros, [`LOCAL_FULL`] the counts of a tile the label fills (d_z·d_y·d_x),
 /// and slab [`SLAB_NONE`] of each axis zeros.
-pub struct LabelBoxSums {
-    shape: [usize; 3],
-    labels: Vec<u8>,
+struct Tiled {
     shift: u32,
     /// Tiles per axis: ceil(n / T).
     tiles: [usize; 3],
@@ -129,6 +152,10 @@ pub struct LabelBoxSums {
     /// T³ local prefix counts per (label, mixed tile), after the two sentinel tiles.
     locals: Vec<u16>,
 }
+
+/// The largest plain (dense) table `LabelBoxSums::new` builds: 4 B per corner and label, 256 MiB
+/// (13 M voxels of five labels; sphere5mm9's is 30 MB). Larger volumes get the tiled tables.
+pub const DENSE_LIMIT_BYTES: usize = 256 << 20;
 
 /// Local tile of the interleaved pool for a tile without the label, and for one the label fills.
 const LOCAL_EMPTY: u32 = 0;
@@ -146,17 +173,59 @@ const FULL_AT: usize = 2;
 const SLAB_AT: usize = 5;
 
 impl LabelBoxSums {
-    /// Builds the tables for each of `labels`.
+    /// Builds the tables for each of `labels`: the dense table where it takes at most
+    /// [`DENSE_LIMIT_BYTES`], else the tiled one.
     pub fn new(volume: &Volume, labels: &[u8]) -> Result<Self> {
-        Self::with_tile_shift(volume, labels, TILE_SHIFT)
+        if dense_bytes(volume.shape, labels.len()) <= DENSE_LIMIT_BYTES as u128 {
+            Self::dense(volume, labels)
+        } else {
+            Self::with_tile_shift(volume, labels, TILE_SHIFT)
+        }
     }
 
-    /// As `new` with tiles of 2^`shift` voxels per axis (1 ≤ shift ≤ 5); the counts are the same
-    /// whatever the tile, only memory and speed differ.
-    pub fn with_tile_shift(volume: &Volume, labels: &[u8], shift: u32) -> Result<Self> {
-        if volume.len() > u32::MAX as usize {
-            return Err(Error::invalid(format!("volume of {} voxels is too large for 32-bit counts", volume.len())));
+    /// The plain table: every corner's prefix counts, 4 B per corner and label.
+    pub fn dense(volume: &Volume, labels: &[u8]) -> Result<Self> {
+        check_counts_fit(volume)?;
+        let n = labels.len();
+        crate::limits::check_bytes(
+            &format!("the box-sum table of {} voxels and {n} labels", volume.len()),
+            dense_bytes(volume.shape, n),
+        )?;
+        let [nz, ny, nx] = volume.shape;
+        let (row, plane) = ((nx + 1) * n, (ny + 1) * (nx + 1) * n);
+        let mut table = vec![0u32; (nz + 1) * plane];
+        // Each plane z + 1 gets its own 2D prefix counts, in parallel; then the planes are summed
+        // along z, each in parallel over its rows.
+        table[plane..].par_chunks_mut(plane).enumerate().for_each(|(z, counts)| {
+            let mut run = vec![0u32; n];
+            for y in 0..ny {
+                run.fill(0);
+                let voxels = &volume.labels[(z * ny + y) * nx..(z * ny + y + 1) * nx];
+                let (above, this) = counts[y * row..(y + 2) * row].split_at_mut(row);
+                for (x, &v) in voxels.iter().enumerate() {
+                    let at = (x + 1) * n;
+                    for (l, &label) in labels.iter().enumerate() {
+                        run[l] += (v == label) as u32;
+                        this[at + l] = above[at + l] + run[l];
+                    }
+                }
+            }
+        });
+        for z in 1..nz {
+            let (before, this) = table[z * plane..(z + 2) * plane].split_at_mut(plane);
+            this.par_chunks_mut(row).zip(before.par_chunks(row)).for_each(|(t, b)| {
+                for (t, &b) in t.iter_mut().zip(b) {
+                    *t += b;
+                }
+            });
         }
+        Ok(LabelBoxSums { shape: volume.shape, labels: labels.to_vec(), layout: Layout::Dense(table) })
+    }
+
+    /// The tiled tables, with tiles of 2^`shift` voxels per axis (1 ≤ shift ≤ 5); the counts are
+    /// the same whatever the tile or layout, only memory and speed differ.
+    pub fn with_tile_shift(volume: &Volume, labels: &[u8], shift: u32) -> Result<Self> {
+        check_counts_fit(volume)?;
         if !(1..=5).contains(&shift) {
             return Err(Error::invalid(format!("tile shift {shift} is outside 1..=5")));
         }
@@ -171,9 +240,7 @@ impl LabelBoxSums {
             dims[a] = volume.shape[a] + 1;
             dims.iter().product()
         });
-        let mut sums = LabelBoxSums {
-            shape: volume.shape,
-            labels: labels.to_vec(),
+        let mut sums = Tiled {
             shift,
             tiles,
             entries: vec![0; grid * ENTRY_FIELDS * n],
@@ -208,7 +275,7 @@ impl LabelBoxSums {
             }
             sums.locals.extend_from_slice(&table.locals);
         }
-        Ok(sums)
+        Ok(LabelBoxSums { shape: volume.shape, labels: labels.to_vec(), layout: Layout::Tiled(sums) })
     }
 
     pub fn labels(&self) -> &[u8] {
@@ -217,14 +284,21 @@ impl LabelBoxSums {
 
     /// Bytes of the tables (all labels).
     pub fn bytes(&self) -> usize {
-        (self.entries.len() + self.edges.iter().chain(&self.slabs).map(Vec::len).sum::<usize>()) * 4
-            + self.locals.len() * 2
+        match &self.layout {
+            Layout::Dense(table) => table.len() * 4,
+            Layout::Tiled(t) => {
+                (t.entries.len() + t.edges.iter().chain(&t.slabs).map(Vec::len).sum::<usize>()) * 4 + t.locals.len() * 2
+            }
+        }
     }
 
     /// Number of (label, tile) pairs with stored local counts (tiles the label neither misses nor
-    /// fills), the two sentinel tiles not counted.
-    pub fn mixed_tiles(&self) -> usize {
-        (self.locals.len() >> (3 * self.shift)) - SENTINEL_TILES
+    /// fills), the two sentinel tiles not counted; None for the dense table.
+    pub fn mixed_tiles(&self) -> Option<usize> {
+        match &self.layout {
+            Layout::Dense(_) => None,
+            Layout::Tiled(t) => Some((t.locals.len() >> (3 * t.shift)) - SENTINEL_TILES),
+        }
     }
 
     /// Number of voxels of the `i`-th label in the box `lo..hi` per axis (z, y, x); the box may
@@ -258,6 +332,49 @@ impl LabelBoxSums {
         let n = self.labels.len();
         assert_eq!(out.len(), n, "one count per label");
         let p: [usize; 3] = std::array::from_fn(|a| p[a].clamp(0, self.shape[a] as i64) as usize);
+        match &self.layout {
+            Layout::Dense(table) => {
+                let at = self.dense_index(p) * n;
+                out.copy_from_slice(&table[at..at + n]);
+            }
+            Layout::Tiled(tiled) => tiled.prefix_all(self.shape, p, out),
+        }
+    }
+
+    /// P(p) of the `l`-th label: its voxels in [0, p_z)×[0, p_y)×[0, p_x), for p within 0..=shape.
+    #[inline]
+    fn prefix(&self, l: usize, p: [usize; 3]) -> u32 {
+        let n = self.labels.len();
+        match &self.layout {
+            Layout::Dense(table) => table[self.dense_index(p) * n + l],
+            Layout::Tiled(tiled) => tiled.prefix(self.shape, n, l, p),
+        }
+    }
+
+    /// The corner p's entry in the dense table.
+    #[inline]
+    fn dense_index(&self, p: [usize; 3]) -> usize {
+        (p[0] * (self.shape[1] + 1) + p[1]) * (self.shape[2] + 1) + p[2]
+    }
+}
+
+/// Bytes of the dense table of a volume of `shape` with `labels` labels.
+fn dense_bytes(shape: [usize; 3], labels: usize) -> u128 {
+    shape.iter().map(|&n| n as u128 + 1).product::<u128>() * labels as u128 * 4
+}
+
+fn check_counts_fit(volume: &Volume) -> Result<()> {
+    if volume.len() > u32::MAX as usize {
+        return Err(Error::invalid(format!("volume of {} voxels is too large for 32-bit counts", volume.len())));
+    }
+    Ok(())
+}
+
+impl Tiled {
+    /// `prefix_all` for p within 0..=shape.
+    #[inline]
+    fn prefix_all(&self, shape: [usize; 3], p: [usize; 3], out: &mut [u32]) {
+        let n = out.len();
         if p[0] == 0 || p[1] == 0 || p[2] == 0 {
             out.fill(0);
             return;
@@ -272,8 +389,8 @@ impl LabelBoxSums {
         let field = |f: usize| &entry[f * n..(f + 1) * n];
         // S = {} and S = {a}: the corner and the edge tables (zero where d_a = 0).
         let e0 = ((p[0] * gy + i[1]) * gx + i[2]) * n;
-        let e1 = ((i[0] * (self.shape[1] + 1) + p[1]) * gx + i[2]) * n;
-        let e2 = ((i[0] * gy + i[1]) * (self.shape[2] + 1) + p[2]) * n;
+        let e1 = ((i[0] * (shape[1] + 1) + p[1]) * gx + i[2]) * n;
+        let e2 = ((i[0] * gy + i[1]) * (shape[2] + 1) + p[2]) * n;
         let (edge0, edge1, edge2) =
             (&self.edges[0][e0..e0 + n], &self.edges[1][e1..e1 + n], &self.edges[2][e2..e2 + n]);
         for (l, o) in out.iter_mut().enumerate() {
@@ -299,13 +416,12 @@ impl LabelBoxSums {
         }
     }
 
-    /// P(p) of the `l`-th label: its voxels in [0, p_z)×[0, p_y)×[0, p_x), for p within 0..=shape.
+    /// P(p) of the `l`-th of `n` labels, for p within 0..=shape.
     #[inline]
-    fn prefix(&self, l: usize, p: [usize; 3]) -> u32 {
+    fn prefix(&self, shape: [usize; 3], n: usize, l: usize, p: [usize; 3]) -> u32 {
         if p[0] == 0 || p[1] == 0 || p[2] == 0 {
             return 0;
         }
-        let n = self.labels.len();
         let (shift, mask) = (self.shift, (1usize << self.shift) - 1);
         let i = p.map(|v| v >> shift);
         let d = p.map(|v| v & mask);
@@ -315,8 +431,8 @@ impl LabelBoxSums {
         let mut sum = field(CORNER);
         // S = {a}: the edge tables (zero where d_a = 0).
         sum += self.edges[0][((p[0] * gy + i[1]) * gx + i[2]) * n + l];
-        sum += self.edges[1][((i[0] * (self.shape[1] + 1) + p[1]) * gx + i[2]) * n + l];
-        sum += self.edges[2][((i[0] * gy + i[1]) * (self.shape[2] + 1) + p[2]) * n + l];
+        sum += self.edges[1][((i[0] * (shape[1] + 1) + p[1]) * gx + i[2]) * n + l];
+        sum += self.edges[2][((i[0] * gy + i[1]) * (shape[2] + 1) + p[2]) * n + l];
         // S = the two axes other than a: full tiles' running count and mixed tiles' slab.
         let tile = 1usize << shift;
         for (a, (b, c)) in [(0, (1, 2)), (1, (0, 2)), (2, (0, 1))] {
@@ -749,8 +865,13 @@ mod tests {
         {
             let volume = mixed_volume(shape, n as u64);
             let reference = ReferenceSums::new(&volume, &labels);
-            for shift in [1, 3, 4, 5] {
-                let sums = LabelBoxSums::with_tile_shift(&volume, &labels, shift).unwrap();
+            // Shift 0: the dense table.
+            for shift in [0, 1, 3, 4, 5] {
+                let sums = if shift == 0 {
+                    LabelBoxSums::dense(&volume, &labels).unwrap()
+                } else {
+                    LabelBoxSums::with_tile_shift(&volume, &labels, shift).unwrap()
+                };
                 let s = shape.map(|v| v as i64);
                 // Every prefix box, including corners beyond the volume.
                 for z in -1..=s[0] + 1 {
@@ -799,13 +920,14 @@ mod tests {
             })
             .collect();
         let volume = Volume::new(shape, labels, [1.0; 3]);
-        let sums = LabelBoxSums::new(&volume, &[0, 1, 2]).unwrap();
-        assert_eq!(sums.mixed_tiles(), 0);
+        let sums = LabelBoxSums::with_tile_shift(&volume, &[0, 1, 2], TILE_SHIFT).unwrap();
+        assert_eq!(sums.mixed_tiles(), Some(0));
         let reference = ReferenceSums::new(&volume, &[0, 1, 2]);
         let voxels = volume.len() as f64;
         // Only the sentinels: two local tiles and one slab per axis.
         let (t2, t3) = (16 * 16, 16 * 16 * 16);
-        assert!(sums.locals.len() == SENTINEL_TILES * t3 && sums.slabs.iter().all(|s| s.len() == t2));
+        let Layout::Tiled(tiled) = &sums.layout else { panic!("tiled tables asked for") };
+        assert!(tiled.locals.len() == SENTINEL_TILES * t3 && tiled.slabs.iter().all(|s| s.len() == t2));
         let sentinel_bytes = SENTINEL_TILES * t3 * 2 + 3 * t2 * 4;
         // What is left is per tile and per row of tiles (0.32 B/voxel with only 5×4×3 tiles).
         let bytes = sums.bytes() - sentinel_bytes;
@@ -820,10 +942,19 @@ mod tests {
         }
         // One label everywhere: every tile is full (the partial ones too), nothing is stored per voxel.
         let filled = Volume::filled([37, 50, 29], 4, [1.0; 3]);
-        let sums = LabelBoxSums::new(&filled, &[4, 5]).unwrap();
-        assert_eq!(sums.mixed_tiles(), 0);
+        let sums = LabelBoxSums::with_tile_shift(&filled, &[4, 5], TILE_SHIFT).unwrap();
+        assert_eq!(sums.mixed_tiles(), Some(0));
         assert_eq!(sums.count(0, [-3, 10, 2], [40, 20, 7]), 37 * 10 * 5);
         assert_eq!(sums.count(1, [-3, 10, 2], [40, 20, 7]), 0);
+    }
+
+    #[test]
+    fn small_volumes_get_the_dense_table() {
+        let volume = mixed_volume([37, 50, 29], 3);
+        let sums = LabelBoxSums::new(&volume, &[0, 1, 2, 3]).unwrap();
+        assert!(matches!(sums.layout, Layout::Dense(_)));
+        assert_eq!(sums.bytes(), 38 * 51 * 30 * 4 * 4);
+        assert_eq!(dense_bytes([1 << 20, 1 << 20, 1 << 20], 5), ((1u128 << 20) + 1).pow(3) * 20);
     }
 
     #[test]
