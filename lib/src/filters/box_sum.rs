@@ -64,7 +64,8 @@
 //! against tiled, alternating (2-vCPU AMD EPYC, 24 December 2026): 3.3 / 3.1 / 2.7 s of CPU
 //! against 6.7 / 6.3 / 6.3 (1.6–1.9 s wall against 3.5–3.7), byte-identical stencils, for 31 MB
 //! of tables instead of 13 MB; `blur-pyramid --kernel box` 1.6–1.7 s of CPU against 3.8–4.1;
-//! `train-rpnn`, one epoch of `part-00`, 2 707 samples/s against 2 373 with the same weights.
+//! `train-rpnn`, one epoch of `part-00`, 3 113 / 3 273 samples/s against 2 570 / 2 930 with the
+//! same weights.
 
 use crate::volume::Volume;
 use crate::{Error, Result};

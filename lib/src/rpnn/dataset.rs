@@ -421,6 +421,9 @@ impl<'a> SourceCache<'a> {
             runs.push((run, these));
             rows = rest;
         }
+        // Filled in voxel order (a volume's voxels are consecutive), each into its own rows: the
+        // workers then read one volume's tables at a time, not the window's in shuffled order.
+        runs.sort_unstable_by_key(|(run, _)| run[0]);
         runs.into_par_iter().for_each_init(
             || vec![0f32; VALUES_PER_VOXEL],
             |stencil, (run, rows)| {
