@@ -145,12 +145,28 @@ impl SampledLevel {
     /// was marked).
     #[inline]
     pub fn node(&self, node: [usize; 3]) -> Option<&[f32]> {
+        self.row(node, 1)
+    }
+
+    /// The values of the `count` nodes (z, y, x .. x + count), six each, where they lie in one
+    /// block and are all stored: a block stores its marked nodes as a sub-grid, x fastest, so they
+    /// are consecutive. None otherwise (where they cross a block, [`node`](Self::node) still finds
+    /// each one that is stored).
+    #[inline]
+    pub fn row(&self, node: [usize; 3], count: usize) -> Option<&[f32]> {
+        if count == 0 || node[2] % BLOCK + count > BLOCK {
+            return None;
+        }
         let block = ((node[0] / BLOCK) * self.blocks[1] + node[1] / BLOCK) * self.blocks[2] + node[2] / BLOCK;
         let first = *self.offsets.get(block)?;
         if first == ABSENT {
             return None;
         }
         let masks = self.masks[block];
+        let run = ((1u16 << count) - 1) << (node[2] % BLOCK);
+        if masks[2] as u16 & run != run {
+            return None;
+        }
         let mut index = 0usize;
         for (a, mask) in masks.iter().enumerate() {
             let bit = node[a] % BLOCK;
@@ -160,7 +176,7 @@ impl SampledLevel {
             index = index * mask.count_ones() as usize + (mask & ((1u8 << bit) - 1)).count_ones() as usize;
         }
         let at = (first as usize + index) * OUTPUTS;
-        self.values.get(at..at + OUTPUTS)
+        self.values.get(at..at + count * OUTPUTS)
     }
 
     fn stored_blocks(&self) -> usize {
@@ -325,6 +341,50 @@ mod tests {
         let strides: Vec<usize> = (1..LEVELS).map(|l| level_stride(l, 0)).collect();
         assert_eq!(strides, [1, 2, 4, 8, 8, 16, 32, 64]);
         assert!((1..LEVELS).all(|l| level_stride(l, 7) == 1));
+    }
+
+    #[test]
+    fn a_row_is_its_nodes_one_by_one() {
+        let shape = [40, 20, 30];
+        let labels = (0..shape.iter().product::<usize>()).map(|i| [0u8, 1, 3, 5][(i * 7 + i / 13) % 4]).collect();
+        let volume = Volume::new(shape, labels, [1.0; 3]);
+        let pyramid = CompactPyramid::layout(shape, 2).unwrap();
+        for level in 1..LEVELS {
+            let spans = [vec![1..4, 9..12], vec![0..3, 5..6], vec![2..7, 7..9, 14..15]];
+            pyramid.level(level).mark([&spans[0], &spans[1], &spans[2]]);
+        }
+        let pyramid = pyramid
+            .build(&volume, &Materials::thesis_table(), &PyramidSettings::new(crate::filters::pyramid::Kernel::Gauss))
+            .unwrap();
+        let (mut rows, mut whole) = (0, 0);
+        for level in 1..LEVELS {
+            let grid = pyramid.level(level);
+            let n = grid.nodes();
+            for z in 0..n[0] {
+                for y in 0..n[1] {
+                    for x in 0..n[2] {
+                        for count in 1..=BLOCK {
+                            let nodes: Option<Vec<Vec<f32>>> =
+                                (x..x + count).map(|x| grid.node([z, y, x]).map(<[f32]>::to_vec)).collect();
+                            let in_one_block = x % BLOCK + count <= BLOCK;
+                            match grid.row([z, y, x], count) {
+                                Some(row) => {
+                                    assert_eq!(
+                                        Some(row.to_vec()),
+                                        nodes.as_ref().map(|v| v.concat()),
+                                        "{level} {z} {y} {x} {count}"
+                                    );
+                                    rows += 1;
+                                }
+                                None => assert!(nodes.is_none() || !in_one_block, "{level} {z} {y} {x} {count}"),
+                            }
+                            whole += (nodes.is_some() && in_one_block) as usize;
+                        }
+                    }
+                }
+            }
+        }
+        assert!(rows > 100 && rows == whole, "{rows} rows of {whole}");
     }
 
     #[test]

@@ -13,7 +13,7 @@
 
 use super::gauss::{CellTaps, cell_taps};
 use super::{PATCH, StencilSource, value_index};
-use crate::filters::compact_pyramid::{CompactPyramid, LevelSummary, SampledLevel};
+use crate::filters::compact_pyramid::{BLOCK, CompactPyramid, LevelSummary, SampledLevel};
 use crate::filters::pyramid::{Kernel, LEVELS, OUTPUTS, PyramidSettings};
 use crate::materials::{CHANNELS, Materials};
 use crate::volume::Volume;
@@ -172,19 +172,27 @@ impl CompactGaussStencils {
                     for iz in 0..nz.count {
                         for iy in 0..ny.count {
                             let wzy = nz.weight[iz] * ny.weight[iy];
-                            for ix in 0..nx.count {
-                                let w = wzy * nx.weight[ix];
+                            // The x nodes one block at a time: one lookup each, in the same
+                            // order as node by node, so the same sums.
+                            let mut ix = 0;
+                            while ix < nx.count {
+                                let first = nx.first + ix;
+                                let len = (BLOCK - first % BLOCK).min(nx.count - ix);
                                 // A node outside the stored blocks cannot happen (the layout marked
                                 // every node these cells read); should it, the stencil is NaN and
                                 // write_stencils reports it.
-                                match grid.node([nz.first + iz, ny.first + iy, nx.first + ix]) {
-                                    Some(values) => {
-                                        for (s, &v) in sum.iter_mut().zip(values) {
-                                            *s += w * v as f64;
+                                match grid.row([nz.first + iz, ny.first + iy, first], len) {
+                                    Some(row) => {
+                                        for (values, &wx) in row.chunks_exact(OUTPUTS).zip(&nx.weight[ix..]) {
+                                            let w = wzy * wx;
+                                            for (s, &v) in sum.iter_mut().zip(values) {
+                                                *s += w * v as f64;
+                                            }
                                         }
                                     }
                                     None => sum = [f64::NAN; OUTPUTS],
                                 }
+                                ix += len;
                             }
                         }
                     }
