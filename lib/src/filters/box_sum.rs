@@ -195,6 +195,10 @@ impl LabelBoxSums {
         let [nz, ny, nx] = volume.shape;
         let (row, plane) = ((nx + 1) * n, (ny + 1) * (nx + 1) * n);
         let mut table = vec![0u32; (nz + 1) * plane];
+        if n == 0 {
+            // No label to count (a volume of air): nothing to look up.
+            return Ok(LabelBoxSums { shape: volume.shape, labels: Vec::new(), layout: Layout::Dense(table) });
+        }
         // Each plane z + 1 gets its own 2D prefix counts, in parallel; then the planes are summed
         // along z, each in parallel over its rows.
         table[plane..].par_chunks_mut(plane).enumerate().for_each(|(z, counts)| {
@@ -956,6 +960,10 @@ mod tests {
         assert!(matches!(sums.layout, Layout::Dense(_)));
         assert_eq!(sums.bytes(), 38 * 51 * 30 * 4 * 4);
         assert_eq!(dense_bytes([1 << 20, 1 << 20, 1 << 20], 5), ((1u128 << 20) + 1).pow(3) * 20);
+        // No label at all (air only): an empty table, empty counts.
+        let air = LabelBoxSums::new(&Volume::filled([3, 4, 5], 0, [1.0; 3]), &[]).unwrap();
+        assert_eq!(air.bytes(), 0);
+        air.prefix_all([2, 2, 2], &mut []);
     }
 
     #[test]
