@@ -158,6 +158,58 @@ RPNN_MODEL_PRINTS_RELATIVE ?= out/models/m34-prints-relative
 rpnn-model-prints-relative: $(addsuffix /manifest.json,$(wordlist 1,$(RPNN_PRINTS_GENERIC_PARTS),$(RPNN_TRAINING_SETS)) $(RPNN_PRINT_SETS)) $(RPNN_HELDOUT)/manifest.json | build
 	$(BIN)/train-rpnn $(RPNN_PRINTS_DATA) --loss relative --init $(RPNN_MODEL_RELATIVE) --learning-rate $(FINETUNE_LR) --epochs $(FINETUNE_EPOCHS) --cosine-epochs $(FINETUNE_EPOCHS) --seed 3 --heldout $(RPNN_HELDOUT) --quiet -o $(RPNN_MODEL_PRINTS_RELATIVE)
 
+# The optimiser's own prints (issue 15, docs/optimize.md §8): m34-prints is 4.75 ΔE2000 from Monte
+# Carlo on the print optimize-print makes, 1.81 on the generator's held-out prints; the descent
+# leans on its errors. So optimize-print (with m34-prints, RPNN_MODEL_PRINTS, whatever
+# OPTIMIZE_MODEL is) makes ONPOLICY_COUNT prints of random targets (make-targets, seed 5; never
+# the test image) on a 4 × 4 × 3 mm tile, and their +z face's voxels become a training part
+# (make-training-set --volumes, 128 spp), on which m34-prints is fine-tuned with the parts it
+# was tuned on: data/models/m34-onpolicy.
+ONPOLICY ?= out/onpolicy
+ONPOLICY_COUNT ?= 24
+ONPOLICY_INDICES := $(shell seq -f '%05g' 0 $$(( $(ONPOLICY_COUNT) - 1 )))
+ONPOLICY_TILE := $(ONPOLICY)/tile4x4x3_discrete_volume.gz
+ONPOLICY_PRINTS := $(foreach i,$(ONPOLICY_INDICES),$(ONPOLICY)/print-$(i)/optimized_discrete_volume.gz)
+ONPOLICY_SET := $(RPNN_TRAINING)/onpolicy-00
+ONPOLICY_SAMPLES ?= 2400
+RPNN_MODEL_ONPOLICY ?= data/models/m34-onpolicy
+RPNN_ONPOLICY_EPOCHS ?= 2
+# Held out (eval-rpnn, make rpnn-heldout-onpolicy): the prints of 8 other targets (indices 100-107), at 4 096 spp on 600 voxels each.
+ONPOLICY_HELDOUT_INDICES := $(shell seq -f '%05g' 100 107)
+ONPOLICY_HELDOUT_PRINTS := $(foreach i,$(ONPOLICY_HELDOUT_INDICES),$(ONPOLICY)/print-$(i)/optimized_discrete_volume.gz)
+ONPOLICY_HELDOUT := out/heldout-onpolicy
+.PHONY: rpnn-onpolicy-prints rpnn-onpolicy-set rpnn-model-onpolicy rpnn-heldout-onpolicy
+
+.PRECIOUS: $(ONPOLICY)/targets/target-%.png
+$(ONPOLICY)/targets/target-%.png: | build
+	$(BIN)/make-targets --count 1 --first $$(expr $* + 0) --seed 5 --size 48 --quiet -o $(@D)
+$(ONPOLICY_TILE): | build
+	$(BIN)/make-volumes --tile 4x4x3 --out-dir $(ONPOLICY) --quiet
+# 12 steps and 2 rounds: about 45 s a print on the 2 cores.
+$(ONPOLICY)/print-%/optimized_discrete_volume.gz: $(ONPOLICY)/targets/target-%.png $(ONPOLICY_TILE) | build
+	$(BIN)/optimize-print --volume $(ONPOLICY_TILE) --target $< --model $(RPNN_MODEL_PRINTS) --mixtures $(MIXTURES) \
+	  --iterations 12 --refine 2 --quiet -o $(@D) 2> $(@D).log
+
+## rpnn-onpolicy-prints -- optimize-print's prints of ONPOLICY_COUNT random targets and 8 held out: out/onpolicy/print-*/
+rpnn-onpolicy-prints: $(ONPOLICY_PRINTS) $(ONPOLICY_HELDOUT_PRINTS)
+
+## rpnn-onpolicy-set -- the optimiser's prints as a training part: out/training/onpolicy-00/
+rpnn-onpolicy-set: $(ONPOLICY_SET)/manifest.json
+$(ONPOLICY_SET)/manifest.json: $(ONPOLICY_PRINTS) | build
+	$(BIN)/make-training-set --volumes $(ONPOLICY_PRINTS) --faces +z --samples-per-volume $(ONPOLICY_SAMPLES) --spp $(RPNN_SPP) --seed 6 --quiet -o $(@D)
+
+$(ONPOLICY_HELDOUT)/manifest.json: $(ONPOLICY_HELDOUT_PRINTS) | build
+	$(BIN)/make-training-set --volumes $(ONPOLICY_HELDOUT_PRINTS) --faces +z --samples-per-volume 600 --spp $(RPNN_HELDOUT_SPP) --seed 8 --quiet -o $(@D)
+
+## rpnn-heldout-onpolicy -- m34-prints and m34-onpolicy on the held-out prints of the optimiser
+rpnn-heldout-onpolicy: $(ONPOLICY_HELDOUT)/manifest.json | build
+	$(call heldout-eval,$(RPNN_MODEL_PRINTS),box,$(ONPOLICY_HELDOUT))
+	$(call heldout-eval,$(RPNN_MODEL_ONPOLICY),box,$(ONPOLICY_HELDOUT))
+
+## rpnn-model-onpolicy -- m34-prints fine-tuned on the optimiser's own prints too: data/models/m34-onpolicy
+rpnn-model-onpolicy: $(addsuffix /manifest.json,$(wordlist 1,$(RPNN_PRINTS_GENERIC_PARTS),$(RPNN_TRAINING_SETS)) $(RPNN_PRINT_SETS)) $(ONPOLICY_SET)/manifest.json $(RPNN_HELDOUT)/manifest.json | build
+	$(BIN)/train-rpnn $(RPNN_PRINTS_DATA) --data $(ONPOLICY_SET) --loss $(RPNN_LOSS) --init $(RPNN_MODEL_PRINTS) --learning-rate $(FINETUNE_LR) --epochs $(RPNN_ONPOLICY_EPOCHS) --cosine-epochs $(RPNN_ONPOLICY_EPOCHS) --seed 7 --heldout $(RPNN_HELDOUT) --quiet -o $(RPNN_MODEL_ONPOLICY)
+
 ## rpnn-heldout-prints -- the models' error on 16 held-out prints against Monte Carlo
 rpnn-heldout-prints: $(RPNN_HELDOUT_PRINTS)/manifest.json | build
 	$(call heldout-eval,$(RPNN_MODEL_CYCLE2),box,$(RPNN_HELDOUT_PRINTS))

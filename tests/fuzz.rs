@@ -60,6 +60,7 @@ const TRAINING_SET: &str = env!("CARGO_BIN_EXE_make-training-set");
 const REPNET: &str = env!("CARGO_BIN_EXE_train-repnet");
 const OPTIMIZE: &str = env!("CARGO_BIN_EXE_optimize-print");
 const MIXTURES: &str = env!("CARGO_BIN_EXE_measure-mixtures");
+const MAKE_TARGETS: &str = env!("CARGO_BIN_EXE_make-targets");
 
 /// One way to run a tool: `mutate` is the seed file (relative to the seed folder; its first
 /// component is the folder copied into the case) that each case mutates, or `""` for a case that
@@ -176,6 +177,10 @@ const TARGETS: &[Target] = &[
     t("optimize-print", OPTIMIZE, "", &["--volume", "@vol/vol.npy", "--target", "@png/a.png", "--model", "@m34", "--mixtures", "@opt/mix.json", "--iterations", "1", "--learning-rate", "%", "-o", "#o"]),
     t("measure-mixtures", MIXTURES, "mat/m.json", &["--steps", "1", "--slab-mm", "0.4x0.4x0.1", "--patch-mm", "0.2", "--spp", "2", "--materials", "@mat/m.json", "-o", "#m.json"]),
     t("measure-mixtures", MIXTURES, "", &["--steps", "1", "--slab-mm", "0.4x0.4x0.1", "--patch-mm", "%", "--spp", "2", "-o", "#m.json"]),
+    // A training part of given volumes (optimize-print's prints), and the target images.
+    t("make-training-set", TRAINING_SET, VOL_GZ, &["--volumes", "@vol/vol_discrete_volume.gz", "--faces", "+z", "--samples-per-volume", "4", "--spp", "2", "-o", "#ts"]),
+    t("make-training-set", TRAINING_SET, "", &["--volumes", "@vol/vol.npy", "--samples-per-volume", "%", "--spp", "2", "-o", "#ts"]),
+    t("make-targets", MAKE_TARGETS, "", &["--count", "2", "--size", "%", "-o", "#t"]),
 ];
 
 /// Extremes for a numeric command-line argument.

@@ -680,3 +680,36 @@ fn two_shards_into_one_folder_merge_into_the_unsharded_set() {
         Some(&empty.join("manifest.shard-2-of-3.json")),
     );
 }
+
+#[test]
+fn given_volumes_become_items_and_a_refused_one_leaves_nothing() {
+    use printvol::generate::TileOptions;
+    let dir = tempfile::tempdir().unwrap();
+    let tile = Generator::Tile(TileOptions { size_mm: [1.0, 1.0, 0.5], ..Default::default() }).build().unwrap();
+    let print = dir.path().join("print_discrete_volume.gz");
+    tile.save(&print, None).unwrap();
+    let set = dir.path().join("set");
+    let p = |path: &Path| path.to_str().unwrap().to_string();
+    let (print_s, set_s) = (p(&print), p(&set));
+    let args = ["--volumes", &print_s, &print_s, "--faces", "+z", "--first", "7", "--samples-per-volume", "12"];
+    run_ok(EXE, &[&args[..], &["--spp", "2", "--quiet", "-o", &set_s]].concat());
+    let m = manifest(&set);
+    assert_eq!((m["generator"]["name"].as_str(), m["generator"]["faces"].as_str()), (Some("given"), Some("+z")));
+    assert_eq!(m["count"], 2);
+    let ids: Vec<&str> = m["items"].as_array().unwrap().iter().map(|i| i["id"].as_str().unwrap()).collect();
+    assert_eq!(ids, ["given-00007", "given-00008"]);
+    for item in m["items"].as_array().unwrap() {
+        let faces: Vec<u8> = read_array(&set.join(item["faces"].as_str().unwrap())).unwrap().data;
+        assert!(faces.len() == 12 && faces.iter().all(|&f| f & 0b10 != 0), "{faces:?}");
+        let copy = Volume::load(&set.join(item["volume"].as_str().unwrap())).unwrap();
+        assert_eq!(copy.labels, tile.labels);
+    }
+
+    // A test volume among them: refused before anything is written.
+    let checker = dir.path().join("checker_discrete_volume.gz");
+    Generator::by_name("checker").unwrap().build().unwrap().save(&checker, None).unwrap();
+    let refused = dir.path().join("refused");
+    let (checker_s, refused_s) = (p(&checker), p(&refused));
+    let args = ["--volumes", &print_s, &checker_s, "--samples-per-volume", "4", "--spp", "2", "-o", &refused_s];
+    assert_fails_cleanly(EXE, &args, "test volume", Some(&refused));
+}

@@ -10,6 +10,7 @@
 pub mod halftone;
 mod slabs;
 mod sphere;
+pub mod targets;
 pub mod training;
 pub mod training_set;
 

@@ -15,7 +15,7 @@ use crate::io::npy::{Finite, write_array, write_array_checked};
 use crate::io::shard::Shard;
 use crate::materials::Materials;
 use crate::rng::{Pcg32, splitmix64};
-use crate::surface::{self, Positions};
+use crate::surface::{self, FaceSet, Positions};
 use crate::transport::{RenderSettings, render};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -86,9 +86,17 @@ pub fn manifest_file(shard: Option<Shard>) -> String {
 /// The generator of a set's volumes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GeneratorRecord {
-    /// "training".
+    /// "training", or "given" where the volumes are files (`make-training-set --volumes`).
     pub name: String,
+    /// The generator's options; with given volumes only their `seed` is used (the sampled voxels
+    /// and the renderings).
     pub options: TrainingOptions,
+    /// The given volumes' files, in index order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub volumes: Vec<String>,
+    /// The faces whose voxels were drawn, where not all.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub faces: Option<String>,
 }
 
 /// One volume of a training set: its files (relative to the set folder) and what was drawn.
@@ -143,6 +151,15 @@ pub struct TrainingSetSettings {
     pub samples_per_volume: usize,
     /// Monte Carlo samples per voxel and channel.
     pub spp: u32,
+    /// Only surface voxels showing one of these faces are drawn (optimize-print's prints: +z).
+    pub faces: FaceSet,
+}
+
+/// What names an item: its file stem, form and colour (the drawn ones, or "given" and the file).
+struct Drawn {
+    id: String,
+    form: String,
+    colour: String,
 }
 
 impl TrainingSetSettings {
@@ -160,28 +177,61 @@ impl TrainingSetSettings {
     /// must exist); returns its manifest entry. The appearance file is written last, so that its
     /// presence means the item is complete.
     pub fn make_item(&self, dir: &Path, materials: &Materials, index: u64) -> Result<TrainingItem> {
-        let seed = self.options.seed;
         let start = Instant::now();
         let tv = training::build(&self.options, index)?;
         let volume_rel = format!("volumes/{}.npy", tv.id);
         tv.volume.save(&dir.join(&volume_rel), Some(tv.generator_json(&self.options)))?;
-        let seconds_generate = start.elapsed().as_secs_f64();
+        let drawn = Drawn { id: tv.id.clone(), form: tv.item.form.name().to_string(), colour: tv.item.colour.label() };
+        self.sample_and_render(dir, materials, index, &tv.volume, drawn, start)
+    }
 
-        let found = surface::find(&tv.volume, &surface::Options::default())?;
-        let chosen = choose(found.len(), self.samples_per_volume, Pcg32::keyed(seed, [SAMPLE_STREAM, index, 0]));
-        let positions: Vec<[i32; 3]> = chosen.iter().map(|&i| found.positions[i]).collect();
-        let faces: Vec<u8> = chosen.iter().map(|&i| found.faces[i]).collect();
+    /// Item `index` made of the volume file `path` (for example one of optimize-print's prints),
+    /// copied into `dir/volumes/given-<index>.npy`: sampled and rendered as a drawn one is.
+    pub fn make_given_item(&self, dir: &Path, materials: &Materials, index: u64, path: &Path) -> Result<TrainingItem> {
+        let start = Instant::now();
+        let volume = load_given(path, materials)?;
+        let id = format!("given-{index:05}");
+        let source = serde_json::json!({ "name": "given", "source": path.display().to_string() });
+        volume.save(&dir.join(format!("volumes/{id}.npy")), Some(source))?;
+        let drawn = Drawn { id, form: "given".into(), colour: path.display().to_string() };
+        self.sample_and_render(dir, materials, index, &volume, drawn, start)
+    }
+
+    /// Samples up to `samples_per_volume` of the volume's surface voxels that show one of
+    /// `faces`, renders them and writes the item's files.
+    fn sample_and_render(
+        &self,
+        dir: &Path,
+        materials: &Materials,
+        index: u64,
+        volume: &crate::volume::Volume,
+        drawn: Drawn,
+        start: Instant,
+    ) -> Result<TrainingItem> {
+        let seed = self.options.seed;
+        let seconds_generate = start.elapsed().as_secs_f64();
+        let found = surface::find(volume, &surface::Options::default())?;
+        // Every exposed face stays in a voxel's mask (the ground truth is of all of them, as
+        // mc-render's is); `faces` only chooses which voxels may be drawn.
+        let eligible: Vec<usize> = (0..found.len()).filter(|&i| found.faces[i] & self.faces.0 != 0).collect();
+        let chosen = choose(eligible.len(), self.samples_per_volume, Pcg32::keyed(seed, [SAMPLE_STREAM, index, 0]));
+        let positions: Vec<[i32; 3]> = chosen.iter().map(|&i| found.positions[eligible[i]]).collect();
+        let faces: Vec<u8> = chosen.iter().map(|&i| found.faces[eligible[i]]).collect();
+        if positions.is_empty() {
+            return Err(Error::invalid(format!("{}: no surface voxel shows the faces {}", drawn.id, self.faces)));
+        }
         let settings = RenderSettings {
             spp: self.spp,
             seed: splitmix64(seed ^ splitmix64(RENDER_STREAM ^ splitmix64(index))),
             ..Default::default()
         };
         let render_start = Instant::now();
-        let appearance = render(&tv.volume, materials, &positions, &faces, &settings, &|_, _| {})?;
+        let appearance = render(volume, materials, &positions, &faces, &settings, &|_, _| {})?;
         let seconds_render = render_start.elapsed().as_secs_f64();
 
         let k = positions.len();
-        let file = |suffix: &str| format!("{}_{suffix}.npy", tv.id);
+        let id = drawn.id;
+        let file = |suffix: &str| format!("{id}_{suffix}.npy");
         let flat = |rows: &[[f32; 3]]| rows.iter().flatten().copied().collect::<Vec<f32>>();
         let path = |name: &str| dir.join(name);
         Positions::write(&path(&file("positions")), &positions)?;
@@ -194,18 +244,17 @@ impl TrainingSetSettings {
         let mean_rgb: [f64; 3] =
             std::array::from_fn(|c| appearance.mean.iter().map(|m| m[c] as f64).sum::<f64>() / k.max(1) as f64);
         Ok(TrainingItem {
-            id: tv.id.clone(),
             index,
-            volume: volume_rel,
-            sidecar: format!("volumes/{}.json", tv.id),
+            volume: format!("volumes/{id}.npy"),
+            sidecar: format!("volumes/{id}.json"),
             positions: file("positions"),
             faces: file("faces"),
             appearance: file("appearance"),
             stderr: Some(file("stderr")),
-            shape_zyx: tv.volume.shape,
-            form: tv.item.form.name().to_string(),
-            colour: tv.item.colour.label(),
-            counts: super::label_counts(&tv.volume),
+            shape_zyx: volume.shape,
+            form: drawn.form,
+            colour: drawn.colour,
+            counts: super::label_counts(volume),
             surface_voxels: found.len(),
             samples: k,
             spp: self.spp,
@@ -215,16 +264,19 @@ impl TrainingSetSettings {
             seconds_generate: round3(seconds_generate),
             seconds_render: round3(seconds_render),
             seconds: round3(start.elapsed().as_secs_f64()),
+            id,
         })
     }
 
     /// The manifest of the set of volumes `first..first + count` made of `items`, rendered with
-    /// the materials file `materials` (`None`: the built-in table), `seconds` its wall time.
+    /// the materials file `materials` (`None`: the built-in table), `seconds` its wall time;
+    /// `given` lists the volume files where they were not drawn.
     pub fn manifest(
         &self,
         first: u64,
         count: u64,
         materials: Option<&Path>,
+        given: &[PathBuf],
         items: Vec<TrainingItem>,
         seconds: f64,
     ) -> TrainingManifest {
@@ -237,7 +289,12 @@ impl TrainingSetSettings {
             samples_per_volume: self.samples_per_volume,
             spp: self.spp,
             materials: Materials::source_description(materials),
-            generator: GeneratorRecord { name: "training".into(), options: self.options.clone() },
+            generator: GeneratorRecord {
+                name: if given.is_empty() { "training" } else { "given" }.into(),
+                options: self.options.clone(),
+                volumes: given.iter().map(|p| p.display().to_string()).collect(),
+                faces: (self.faces != FaceSet::ALL).then(|| self.faces.to_string()),
+            },
             quantity: QUANTITY.into(),
             excluded_test_shapes_zyx: training::test_shapes(),
             total_samples: items.iter().map(|item| item.samples).sum(),
@@ -247,6 +304,20 @@ impl TrainingSetSettings {
             items,
         }
     }
+}
+
+/// A given volume of a training set (`make-training-set --volumes`), loaded and checked: every
+/// label has a material, and it does not have the shape of one of the five test volumes, which
+/// the generator never draws either. Errors name the file.
+pub fn load_given(path: &Path, materials: &Materials) -> Result<crate::volume::Volume> {
+    let volume = crate::volume::Volume::load_checked(path, materials)?;
+    if training::test_shapes().contains(&volume.shape) {
+        return Err(Error::format(
+            path,
+            format!("has the shape {:?} of a test volume, which no training set may hold", volume.shape),
+        ));
+    }
+    Ok(volume)
 }
 
 impl TrainingManifest {
@@ -408,8 +479,13 @@ mod tests {
     #[test]
     fn manifest_round_trips_with_sorted_keys() {
         let dir = tempfile::tempdir().unwrap();
-        let settings = TrainingSetSettings { options: TrainingOptions::default(), samples_per_volume: 20, spp: 4 };
-        let manifest = settings.manifest(0, 2, None, vec![item("train-00000"), item("train-00001")], 1.23456);
+        let settings = TrainingSetSettings {
+            options: TrainingOptions::default(),
+            samples_per_volume: 20,
+            spp: 4,
+            faces: FaceSet::ALL,
+        };
+        let manifest = settings.manifest(0, 2, None, &[], vec![item("train-00000"), item("train-00001")], 1.23456);
         assert_eq!((manifest.total_samples, manifest.render_seconds, manifest.seconds), (40, 0.5, 1.235));
         manifest.write(dir.path()).unwrap();
         assert_eq!(TrainingManifest::read(dir.path()).unwrap(), manifest);
@@ -424,8 +500,13 @@ mod tests {
     #[test]
     fn read_errors_name_the_file_and_the_field() {
         let dir = tempfile::tempdir().unwrap();
-        let settings = TrainingSetSettings { options: TrainingOptions::default(), samples_per_volume: 20, spp: 4 };
-        let manifest = settings.manifest(0, 1, None, vec![item("train-00000")], 1.0);
+        let settings = TrainingSetSettings {
+            options: TrainingOptions::default(),
+            samples_per_volume: 20,
+            spp: 4,
+            faces: FaceSet::ALL,
+        };
+        let manifest = settings.manifest(0, 1, None, &[], vec![item("train-00000")], 1.0);
         let mut value = serde_json::to_value(&manifest).unwrap();
         value["items"][0].as_object_mut().unwrap().remove("positions");
         std::fs::write(dir.path().join(MANIFEST_FILE), value.to_string()).unwrap();
@@ -442,5 +523,41 @@ mod tests {
         std::fs::write(dir.path().join(MANIFEST_FILE), "{\"seed\": 1}").unwrap();
         let message = TrainingManifest::read(dir.path()).unwrap_err().to_string();
         assert!(message.contains(MANIFEST_FILE) && message.contains("`items`"), "{message}");
+    }
+
+    #[test]
+    fn a_given_volume_is_sampled_on_its_faces_and_a_test_volume_refused() {
+        use crate::generate::{Generator, TileOptions};
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("volumes")).unwrap();
+        let tile = Generator::Tile(TileOptions { size_mm: [1.0, 1.0, 0.5], ..Default::default() }).build().unwrap();
+        let file = dir.path().join("print_discrete_volume.gz");
+        tile.save(&file, None).unwrap();
+        let plus_z = "+z".parse::<FaceSet>().unwrap();
+        let settings =
+            TrainingSetSettings { options: TrainingOptions::default(), samples_per_volume: 30, spp: 4, faces: plus_z };
+        let materials = Materials::thesis_table();
+        let item = settings.make_given_item(dir.path(), &materials, 3, &file).unwrap();
+        assert_eq!((item.id.as_str(), item.form.as_str(), item.samples), ("given-00003", "given", 30));
+        let faces: Vec<u8> = crate::io::npy::read_array(&dir.path().join(&item.faces)).unwrap().data;
+        assert!(faces.iter().all(|&f| f & plus_z.0 != 0), "{faces:?}");
+        let copied = crate::volume::Volume::load(&dir.path().join(&item.volume)).unwrap();
+        assert_eq!(copied.labels, tile.labels);
+        let manifest = settings.manifest(3, 1, None, &[file.clone()], vec![item], 1.0);
+        assert_eq!(manifest.generator.name, "given");
+        assert_eq!(manifest.generator.faces.as_deref(), Some("+z"));
+
+        let checker = Generator::by_name("checker").unwrap().build().unwrap();
+        let test_file = dir.path().join("checker_discrete_volume.gz");
+        checker.save(&test_file, None).unwrap();
+        let message = settings.make_given_item(dir.path(), &materials, 4, &test_file).unwrap_err().to_string();
+        assert!(message.contains("checker_discrete_volume.gz") && message.contains("test volume"), "{message}");
+
+        let mut unknown = tile.clone();
+        unknown.labels[0] = 9;
+        let unknown_file = dir.path().join("unknown_discrete_volume.gz");
+        unknown.save(&unknown_file, None).unwrap();
+        let message = load_given(&unknown_file, &materials).unwrap_err().to_string();
+        assert!(message.contains("unknown_discrete_volume.gz") && message.contains("label 9"), "{message}");
     }
 }
