@@ -331,3 +331,25 @@ fn a_run_is_corrected_by_an_earlier_runs_monte_carlo() {
     assert_fails_cleanly(OPTIMIZE, &refs(&over_itself), "refusing to overwrite an input", None);
     assert!(second.join("aim.npy").exists());
 }
+
+#[test]
+fn make_targets_writes_readable_reproducible_images_and_refuses_a_bad_size() {
+    const TARGETS: &str = env!("CARGO_BIN_EXE_make-targets");
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    for out in [&a, &b] {
+        run_ok(
+            TARGETS,
+            &["--count", "3", "--first", "5", "--seed", "2", "--size", "20", "--quiet", "-o", out.to_str().unwrap()],
+        );
+    }
+    for i in 5..8 {
+        let name = format!("target-{i:05}.png");
+        let image = printvol::io::png::read_rgb_png(&a.join(&name)).unwrap();
+        assert_eq!((image.width, image.height), (20, 20));
+        assert_eq!(std::fs::read(a.join(&name)).unwrap(), std::fs::read(b.join(&name)).unwrap(), "{name}");
+    }
+    assert_eq!(std::fs::read_dir(&a).unwrap().count(), 3);
+    let bad = dir.path().join("bad");
+    assert_fails_cleanly(TARGETS, &["--count", "2", "--size", "0", "-o", bad.to_str().unwrap()], "size", Some(&bad));
+}
