@@ -543,7 +543,7 @@ mod tests {
         assert!(faces.iter().all(|&f| f & plus_z.0 != 0), "{faces:?}");
         let copied = crate::volume::Volume::load(&dir.path().join(&item.volume)).unwrap();
         assert_eq!(copied.labels, tile.labels);
-        let manifest = settings.manifest(3, 1, None, &[file.clone()], vec![item], 1.0);
+        let manifest = settings.manifest(3, 1, None, std::slice::from_ref(&file), vec![item], 1.0);
         assert_eq!(manifest.generator.name, "given");
         assert_eq!(manifest.generator.faces.as_deref(), Some("+z"));
 
