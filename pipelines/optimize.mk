@@ -32,10 +32,11 @@ OPTIMIZE_JUDGE_SPP ?= 1024
 # The naive baseline's grid: empty for the table's own steps (1/4), or N for the table
 # interpolated on steps of 1/N (optimize-print --naive-steps; docs/optimize.md §6).
 OPTIMIZE_NAIVE_STEPS ?=
-# The appearance model the descent differentiates: m34-cycle2 fine-tuned on prints too
-# (`make rpnn-model-prints`), which is 3.97 ΔE2000 from Monte Carlo on the tile's naive print where
-# m34-cycle2 is 4.65 (docs/optimize.md §6). Configs A-C keep RPNN_MODEL.
-OPTIMIZE_MODEL ?= $(RPNN_MODEL_PRINTS)
+# The appearance model the descent differentiates: m34-prints (m34-cycle2 fine-tuned on prints,
+# `make rpnn-model-prints`) fine-tuned once more on the optimiser's own prints of random targets
+# (`make rpnn-model-onpolicy`, docs/optimize.md §8): 4.31 ΔE2000 from Monte Carlo on the tile's
+# optimised print where m34-prints is 4.75. Configs A-C keep RPNN_MODEL.
+OPTIMIZE_MODEL ?= $(RPNN_MODEL_ONPOLICY)
 OPTIMIZE_OUT ?= $(OUT)/optimize
 OPTIMIZE_CORRECTED_OUT ?= $(OUT)/optimize-corrected
 
