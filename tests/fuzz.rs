@@ -178,7 +178,7 @@ const TARGETS: &[Target] = &[
     t("measure-mixtures", MIXTURES, "mat/m.json", &["--steps", "1", "--slab-mm", "0.4x0.4x0.1", "--patch-mm", "0.2", "--spp", "2", "--materials", "@mat/m.json", "-o", "#m.json"]),
     t("measure-mixtures", MIXTURES, "", &["--steps", "1", "--slab-mm", "0.4x0.4x0.1", "--patch-mm", "%", "--spp", "2", "-o", "#m.json"]),
     // A training part of given volumes (optimize-print's prints), and the target images.
-    t("make-training-set", TRAINING_SET, VOL_GZ, &["--volumes", "@vol/vol_discrete_volume.gz", "--faces", "+z", "--samples-per-volume", "4", "--spp", "2", "-o", "#ts"]),
+    t("make-training-set", TRAINING_SET, VOL_NPY, &["--volumes", "@vol/vol.npy", "--faces", "+z", "--samples-per-volume", "4", "--spp", "2", "-o", "#ts"]),
     t("make-training-set", TRAINING_SET, "", &["--volumes", "@vol/vol.npy", "--samples-per-volume", "%", "--spp", "2", "-o", "#ts"]),
     t("make-targets", MAKE_TARGETS, "", &["--count", "2", "--size", "%", "-o", "#t"]),
 ];
