@@ -218,7 +218,9 @@ impl TrainingSetSettings {
         let positions: Vec<[i32; 3]> = chosen.iter().map(|&i| found.positions[eligible[i]]).collect();
         let faces: Vec<u8> = chosen.iter().map(|&i| found.faces[eligible[i]]).collect();
         if positions.is_empty() {
-            return Err(Error::invalid(format!("{}: no surface voxel shows the faces {}", drawn.id, self.faces)));
+            // The colour of a given volume is its file.
+            let (id, what) = (&drawn.id, &drawn.colour);
+            return Err(Error::invalid(format!("{id} ({what}): no surface voxel shows the faces {}", self.faces)));
         }
         let settings = RenderSettings {
             spp: self.spp,
@@ -552,6 +554,13 @@ mod tests {
         checker.save(&test_file, None).unwrap();
         let message = settings.make_given_item(dir.path(), &materials, 4, &test_file).unwrap_err().to_string();
         assert!(message.contains("checker_discrete_volume.gz") && message.contains("test volume"), "{message}");
+
+        let mut air = tile.clone();
+        air.labels.fill(crate::materials::AIR);
+        let air_file = dir.path().join("air_discrete_volume.gz");
+        air.save(&air_file, None).unwrap();
+        let message = settings.make_given_item(dir.path(), &materials, 5, &air_file).unwrap_err().to_string();
+        assert!(message.contains("air_discrete_volume.gz") && message.contains("no surface voxel"), "{message}");
 
         let mut unknown = tile.clone();
         unknown.labels[0] = 9;
