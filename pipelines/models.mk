@@ -202,10 +202,12 @@ $(ONPOLICY_HELDOUT)/manifest.json: $(ONPOLICY_HELDOUT_PRINTS) | build
 	$(BIN)/make-training-set --volumes $(ONPOLICY_HELDOUT_PRINTS) --faces +z --samples-per-volume 600 --spp $(RPNN_HELDOUT_SPP) --seed 8 --quiet -o $(@D)
 
 # A second round (DAgger-like): m34-onpolicy's own prints of 16 more targets (indices 24-39), a
-# second part, and m34-onpolicy fine-tuned on both parts: data/models/m34-onpolicy2.
+# second part, and m34-onpolicy fine-tuned on both parts: out/models/m34-onpolicy2. Measured on 24
+# December 2026 (18 min): on the tile's make optimize the same print within the judge's noise
+# (Monte Carlo 8.17, prediction against it 4.33 against m34-onpolicy's 4.31); not shipped.
 ONPOLICY2_PRINTS := $(foreach i,$(shell seq -f '%05g' 24 39),$(ONPOLICY)/round-2/print-$(i)/optimized_discrete_volume.gz)
 ONPOLICY2_SET := $(RPNN_TRAINING)/onpolicy-01
-RPNN_MODEL_ONPOLICY2 ?= data/models/m34-onpolicy2
+RPNN_MODEL_ONPOLICY2 ?= out/models/m34-onpolicy2
 .PHONY: rpnn-onpolicy2-set rpnn-model-onpolicy2
 $(ONPOLICY)/round-2/print-%/optimized_discrete_volume.gz: $(ONPOLICY)/targets/target-%.png $(ONPOLICY_TILE) | build
 	@mkdir -p $(ONPOLICY)/round-2
@@ -215,7 +217,7 @@ $(ONPOLICY)/round-2/print-%/optimized_discrete_volume.gz: $(ONPOLICY)/targets/ta
 rpnn-onpolicy2-set: $(ONPOLICY2_SET)/manifest.json
 $(ONPOLICY2_SET)/manifest.json: $(ONPOLICY2_PRINTS) | build
 	$(BIN)/make-training-set --volumes $(ONPOLICY2_PRINTS) --faces +z --first 24 --samples-per-volume $(ONPOLICY_SAMPLES) --spp $(RPNN_SPP) --seed 6 --quiet -o $(@D)
-## rpnn-model-onpolicy2 -- m34-onpolicy fine-tuned on both rounds' prints: data/models/m34-onpolicy2
+## rpnn-model-onpolicy2 -- m34-onpolicy fine-tuned on both rounds' prints: out/models/m34-onpolicy2 (measured, not shipped)
 rpnn-model-onpolicy2: $(addsuffix /manifest.json,$(wordlist 1,$(RPNN_PRINTS_GENERIC_PARTS),$(RPNN_TRAINING_SETS)) $(RPNN_PRINT_SETS)) $(ONPOLICY_SET)/manifest.json $(ONPOLICY2_SET)/manifest.json $(RPNN_HELDOUT)/manifest.json | build
 	$(BIN)/train-rpnn $(RPNN_PRINTS_DATA) --data $(ONPOLICY_SET) --data $(ONPOLICY2_SET) --loss $(RPNN_LOSS) --init $(RPNN_MODEL_ONPOLICY) --learning-rate $(FINETUNE_LR) --epochs $(RPNN_ONPOLICY_EPOCHS) --cosine-epochs $(RPNN_ONPOLICY_EPOCHS) --seed 8 --heldout $(RPNN_HELDOUT) --quiet -o $(RPNN_MODEL_ONPOLICY2)
 
