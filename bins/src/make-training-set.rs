@@ -142,11 +142,11 @@ fn make_set(
     let volumes_dir = args.output.join("volumes");
     std::fs::create_dir_all(&volumes_dir).map_err(|e| Error::io(&volumes_dir, e))?;
     log.event(
-            "start",
-            json!({"output": args.output, "count": count, "volumes": args.volumes, "faces": args.faces.to_string(), "first": args.first, "seed": args.seed,
-                   "shard": args.shard.shard.map(|s| s.to_string()),
-                   "samples_per_volume": args.samples_per_volume, "spp": args.spp, "options": settings.options}),
-        );
+        "start",
+        json!({"output": args.output, "count": count, "volumes": args.volumes, "faces": args.faces.to_string(),
+               "first": args.first, "seed": args.seed, "shard": args.shard.shard.map(|s| s.to_string()),
+               "samples_per_volume": args.samples_per_volume, "spp": args.spp, "options": settings.options}),
+    );
     let bar = log.progress(indices.end - indices.start, "volumes");
     let mut items = Vec::new();
     for index in indices {
@@ -158,9 +158,9 @@ fn make_set(
             log.event(
                 "volume",
                 json!({"id": item.id, "form": item.form, "colour": item.colour,
-                           "shape_zyx": item.shape_zyx, "surface_voxels": item.surface_voxels,
-                           "samples": item.samples, "mean_stderr": item.mean_stderr,
-                           "seconds": item.seconds}),
+                       "shape_zyx": item.shape_zyx, "surface_voxels": item.surface_voxels,
+                       "samples": item.samples, "mean_stderr": item.mean_stderr,
+                       "seconds": item.seconds}),
             )
         });
         items.push(item);
@@ -180,7 +180,7 @@ fn make_set(
     log.event(
         "done",
         json!({"output": args.output, "volumes": count, "samples": manifest.total_samples,
-                   "seconds": manifest.seconds, "render_seconds": manifest.render_seconds}),
+               "seconds": manifest.seconds, "render_seconds": manifest.render_seconds}),
     );
     Ok(())
 }
