@@ -178,6 +178,17 @@ pub(crate) fn wave(s: f64) -> f64 {
     smoothstep(1.0 - (2.0 * f - 1.0).abs())
 }
 
+/// A unit vector of the plane, by rejection from the square (no trigonometry).
+pub(crate) fn unit2(rng: &mut crate::rng::Pcg32) -> [f64; 2] {
+    loop {
+        let v = [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)];
+        let r2 = v[0] * v[0] + v[1] * v[1];
+        if r2 > 1e-4 && r2 <= 1.0 {
+            return v.map(|c| c / r2.sqrt());
+        }
+    }
+}
+
 pub(crate) fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }

@@ -8,7 +8,7 @@
 //! roughly: smooth regions, sharp edges, detail at many scales, light and dark, saturated and grey.
 //! Only +, −, ×, ÷ and √ are used ([`super::wave`]), so every platform draws the same bytes.
 
-use super::{smoothstep, wave};
+use super::{smoothstep, unit2, wave};
 use crate::io::png::Rgb8;
 use crate::rng::Pcg32;
 
@@ -183,16 +183,6 @@ fn random_colour(rng: &mut Pcg32) -> [f64; 3] {
     let hue = [0; 3].map(|_| rng.uniform());
     let mean = (hue[0] + hue[1] + hue[2]) / 3.0;
     hue.map(|h| lightness * (1.0 - saturation + saturation * (0.5 + h - mean)))
-}
-
-fn unit2(rng: &mut Pcg32) -> [f64; 2] {
-    loop {
-        let v = [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)];
-        let r2 = v[0] * v[0] + v[1] * v[1];
-        if r2 > 1e-4 && r2 <= 1.0 {
-            return v.map(|c| c / r2.sqrt());
-        }
-    }
 }
 
 fn add(c: &mut [f64; 3], d: [f64; 3]) {

@@ -50,7 +50,7 @@
 
 use super::halftone::{coverage_of, depth_layers, error_diffuse};
 use super::{Generator, check_length};
-use super::{dot, smoothstep, wave};
+use super::{dot, smoothstep, unit2, wave};
 use crate::materials::{AIR, BLACK, CYAN, MAGENTA, WHITE, YELLOW};
 use crate::rng::{Pcg32, splitmix64};
 use crate::volume::{PRINTER_VOXEL_MM_XYZ, Volume};
@@ -832,17 +832,6 @@ fn axis_permutation_reversed(a: usize, reversed: bool) -> [[f64; 3]; 3] {
         }
     }
     r
-}
-
-/// A unit vector of the plane, by rejection from the square (no trigonometry).
-fn unit2(rng: &mut Pcg32) -> [f64; 2] {
-    loop {
-        let v = [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)];
-        let r2 = v[0] * v[0] + v[1] * v[1];
-        if r2 > 1e-4 && r2 <= 1.0 {
-            return v.map(|c| c / r2.sqrt());
-        }
-    }
 }
 
 /// A random CMYK coverage in the simplex: one main ink (strong when `saturated`, else light) and

@@ -17,6 +17,7 @@ use crate::materials::Materials;
 use crate::rng::{Pcg32, splitmix64};
 use crate::surface::{self, FaceSet, Positions};
 use crate::transport::{RenderSettings, render};
+use crate::volume::Volume;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -204,7 +205,7 @@ impl TrainingSetSettings {
         dir: &Path,
         materials: &Materials,
         index: u64,
-        volume: &crate::volume::Volume,
+        volume: &Volume,
         drawn: Drawn,
         start: Instant,
     ) -> Result<TrainingItem> {
@@ -311,8 +312,8 @@ impl TrainingSetSettings {
 /// A given volume of a training set (`make-training-set --volumes`), loaded and checked: every
 /// label has a material, and it does not have the shape of one of the five test volumes, which
 /// the generator never draws either. Errors name the file.
-pub fn load_given(path: &Path, materials: &Materials) -> Result<crate::volume::Volume> {
-    let volume = crate::volume::Volume::load_checked(path, materials)?;
+pub fn load_given(path: &Path, materials: &Materials) -> Result<Volume> {
+    let volume = Volume::load_checked(path, materials)?;
     if training::test_shapes().contains(&volume.shape) {
         return Err(Error::format(
             path,
@@ -543,7 +544,7 @@ mod tests {
         assert_eq!((item.id.as_str(), item.form.as_str(), item.samples), ("given-00003", "given", 30));
         let faces: Vec<u8> = crate::io::npy::read_array(&dir.path().join(&item.faces)).unwrap().data;
         assert!(faces.iter().all(|&f| f & plus_z.0 != 0), "{faces:?}");
-        let copied = crate::volume::Volume::load(&dir.path().join(&item.volume)).unwrap();
+        let copied = Volume::load(&dir.path().join(&item.volume)).unwrap();
         assert_eq!(copied.labels, tile.labels);
         let manifest = settings.manifest(3, 1, None, std::slice::from_ref(&file), vec![item], 1.0);
         assert_eq!(manifest.generator.name, "given");
